@@ -1,0 +1,111 @@
+"""Simulator configuration: every number the paper leaves open, chosen, documented and checked."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from torchrl_vaenav.sim.geometry import CORRIDOR_LENGTH
+from torchrl_vaenav.sim.layouts import LayoutSpec, parse_order
+
+RENDERERS = ("tiny", "egl")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Configuration of :class:`~torchrl_vaenav.sim.CorridorSim`.
+
+    Args:
+        layout: ``"train"``, ``"rearranged"``, ``"random"`` or an explicit order of ids in 1..9.
+        layout_seed: for ``"random"``: draw the layout once from this seed (a held-out test
+            corridor). ``None`` draws a new random layout at every reset from the simulator's
+            generator (randomised training). Ignored for the other layouts.
+        width, height: camera image size (pixels). The paper's camera is 178 x 72.
+        hfov_deg: horizontal field of view (degrees). The vertical one follows from the aspect
+            ratio: 44.0 degrees at 178 x 72 and 90 degrees horizontal.
+        near, far: clipping planes (m). Depth is clipped at ``far`` and normalised by it.
+        control_hz: actions per second. One step lasts ``1 / control_hz`` s.
+        substeps: kinematic substeps per control step; collisions are checked at each of them.
+        forward_speed: constant speed along x (m/s). The paper's 1 m/s.
+        max_speed: lateral and vertical speed (m/s) commanded by an action of +-1.
+        tau: time constant (s) of the first-order response of the velocity to its command.
+        uav_radius: radius (m) of the UAV's spherical collision body.
+        start_jitter: half-range (m) of the uniform start offset in y and z; what makes seeded test
+            flights differ.
+        imu_noise: scale of the IMU noise; 0 disables it. At 1 the standard deviations are
+            0.02 m/s (velocity), 0.1 m/s^2 (acceleration) and 0.005 (quaternion components, the
+            quaternion is renormalised).
+        side_range: an obstacle collision is a *side collision* when no obstacle pixel of the
+            camera frame at the moment of contact is nearer than this (m, depth along the optical
+            axis): nothing was close enough in front of the camera (paper section 4.7).
+        max_steps: step cap that truncates an episode; ``None`` gives the steps needed to fly the
+            corridor plus 10%.
+        renderer: ``"tiny"`` (TinyRenderer, CPU, the default) or ``"egl"`` (opt-in, where the EGL
+            plugin loads).
+    """
+
+    layout: LayoutSpec = "train"
+    layout_seed: int | None = None
+    width: int = 178
+    height: int = 72
+    hfov_deg: float = 90.0
+    near: float = 0.05
+    far: float = 10.0
+    control_hz: float = 5.0
+    substeps: int = 4
+    forward_speed: float = 1.0
+    max_speed: float = 1.0
+    tau: float = 0.2
+    uav_radius: float = 0.2
+    start_jitter: float = 0.3
+    imu_noise: float = 0.0
+    side_range: float = 1.0
+    max_steps: int | None = None
+    renderer: str = "tiny"
+    _order: object = field(init=False, repr=False, compare=False, default=None)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_order", parse_order(self.layout))
+        for name in ("width", "height", "substeps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        positive = ("near", "far", "control_hz", "forward_speed", "max_speed", "tau", "uav_radius")
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        if not 0 < self.hfov_deg < 180:
+            raise ValueError(f"hfov_deg must lie in (0, 180) degrees, got {self.hfov_deg!r}")
+        if self.far <= self.near:
+            raise ValueError(f"far ({self.far}) must exceed near ({self.near})")
+        for name in ("start_jitter", "imu_noise", "side_range"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
+        if self.start_jitter > 1.0:
+            raise ValueError(f"start_jitter must be at most 1.0 m, got {self.start_jitter!r}")
+        if self.max_steps is not None and (
+            isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) or self.max_steps <= 0
+        ):
+            raise ValueError(f"max_steps must be a positive integer or None, got {self.max_steps!r}")
+        if self.renderer not in RENDERERS:
+            raise ValueError(f"renderer must be one of {list(RENDERERS)}, got {self.renderer!r}")
+
+    @property
+    def dt(self) -> float:
+        """Duration of one control step (s)."""
+        return 1.0 / self.control_hz
+
+    @property
+    def vfov_deg(self) -> float:
+        """Vertical field of view (degrees), from ``hfov_deg`` and the aspect ratio."""
+        half = math.radians(self.hfov_deg) / 2
+        return math.degrees(2 * math.atan(math.tan(half) * self.height / self.width))
+
+    @property
+    def step_cap(self) -> int:
+        """Steps after which an episode is truncated."""
+        if self.max_steps is not None:
+            return self.max_steps
+        return math.ceil(1.1 * CORRIDOR_LENGTH / self.forward_speed * self.control_hz)

@@ -1,0 +1,283 @@
+"""``CorridorSim``: the corridor world, one pybullet DIRECT client and one random generator each."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from torchrl_vaenav.sim.camera import Camera, render_chase
+from torchrl_vaenav.sim.config import SimConfig
+from torchrl_vaenav.sim.geometry import CORRIDOR_HEIGHT, CORRIDOR_LENGTH, HALF_WIDTH
+from torchrl_vaenav.sim.layouts import Layout, make_layout
+from torchrl_vaenav.sim.uav import imu_reading, position_step, velocity_step
+from torchrl_vaenav.sim.world import PARKED, World, build_world, set_layout
+
+REWARD_STEP = 0.2  # per step without collision (paper Table 3)
+REWARD_COLLISION = -2.0  # on collision (paper Table 3)
+NO_OBSTACLE = -1  # ``collided_obstacle`` when nothing was hit
+SHELL = 0  # ``collided_obstacle`` for the floor, ceiling or a side wall
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the UAV senses: ``pixels`` [H, W, 3] uint8, ``depth`` [H, W] float32 (m), ``imu`` [10] float32."""
+
+    pixels: np.ndarray
+    depth: np.ndarray
+    imu: np.ndarray
+
+
+@dataclass(frozen=True)
+class Events:
+    """What happened by the end of a step.
+
+    Attributes:
+        distance: distance flown along x since the start line (m).
+        obstacles_passed: obstacles whose far face the whole UAV has passed.
+        collision: any contact with an obstacle, a wall, the floor or the ceiling.
+        side_collision: an obstacle contact while no obstacle pixel was nearer than ``side_range``.
+        collided_obstacle: id (1..9) of the obstacle hit, ``0`` for the shell, ``-1`` for none.
+        success: the UAV reached the end of the corridor.
+        action_clipped: the action had finite components outside [-1, 1] and was clipped.
+    """
+
+    distance: float = 0.0
+    obstacles_passed: int = 0
+    collision: bool = False
+    side_collision: bool = False
+    collided_obstacle: int = NO_OBSTACLE
+    success: bool = False
+    action_clipped: bool = False
+
+
+class CorridorSim:
+    """The corridor of the paper's section 4.2 in pybullet, with a kinematic UAV and a camera.
+
+    Args:
+        config: a :class:`SimConfig`; keyword ``overrides`` replace its fields.
+        seed: seed of the simulator's generator (start jitter, random layouts, IMU noise).
+
+    Examples:
+        >>> sim = CorridorSim(width=32, height=16, seed=0)
+        >>> obs = sim.reset()
+        >>> obs, reward, terminated, truncated, events = sim.step([0.0, 0.0])
+        >>> obs.pixels.shape, reward
+        ((16, 32, 3), 0.2)
+        >>> sim.close()
+    """
+
+    def __init__(self, config: SimConfig | None = None, *, seed: int | None = None, **overrides) -> None:
+        config = config or SimConfig()
+        if overrides:
+            config = dataclasses.replace(config, **overrides)
+        self.config = config
+        self._rng = np.random.default_rng(seed)
+        self._client = p.connect(p.DIRECT)
+        if config.renderer == "egl":
+            self._load_egl()
+        self._fixed_layout = self._fixed_layout_or_none()
+        layout = self._fixed_layout or make_layout("random", self._rng)
+        self._world: World = build_world(self._client, layout, uav_radius=config.uav_radius)
+        self._camera = Camera(self._client, config)
+        self.clipped_actions = 0
+        self._position = np.zeros(3)
+        self._velocity = np.zeros(3)
+        self._acceleration = np.zeros(3)
+        self._steps = 0
+        self._done = True
+        self._started = False
+        self._events = Events()
+
+    # ----------------------------------------------------------------------------------- set-up
+    def _load_egl(self) -> None:
+        import pkgutil
+
+        loader = pkgutil.get_loader("eglRenderer")
+        plugin = -1 if loader is None else p.loadPlugin(loader.get_filename(), "_eglRendererPlugin")
+        if plugin < 0:
+            p.disconnect(self._client)
+            raise RuntimeError("renderer='egl' was requested but the EGL plugin did not load; use renderer='tiny'")
+
+    def _fixed_layout_or_none(self) -> Layout | None:
+        cfg = self.config
+        if cfg.layout != "random":
+            return make_layout(cfg.layout)
+        if cfg.layout_seed is not None:
+            return make_layout("random", np.random.default_rng(cfg.layout_seed))
+        return None
+
+    # ----------------------------------------------------------------------------------- state
+    @property
+    def client(self) -> int:
+        return self._client
+
+    @property
+    def layout(self) -> Layout:
+        return self._world.layout
+
+    @property
+    def position(self) -> np.ndarray:
+        """UAV centre (m)."""
+        return self._position.copy()
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """UAV velocity (m/s)."""
+        return self._velocity.copy()
+
+    @property
+    def steps(self) -> int:
+        return self._steps
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    @property
+    def events(self) -> Events:
+        return self._events
+
+    def seed(self, seed: int | None) -> None:
+        """Reseed the simulator's only generator."""
+        self._rng = np.random.default_rng(seed)
+
+    # ----------------------------------------------------------------------------------- episode
+    def reset(self, *, seed: int | None = None) -> Observation:
+        """Start a flight at the start line with a seeded jitter of the start point."""
+        self._check_open()
+        if seed is not None:
+            self.seed(seed)
+        if self._fixed_layout is None:
+            set_layout(self._world, make_layout("random", self._rng))
+        j = self.config.start_jitter
+        dy, dz = self._rng.uniform(-j, j, size=2) if j > 0 else (0.0, 0.0)
+        self._position = np.array([0.0, dy, 0.5 * CORRIDOR_HEIGHT + dz])
+        self._velocity = np.array([self.config.forward_speed, 0.0, 0.0])
+        self._acceleration = np.zeros(3)
+        self._steps = 0
+        self._done = False
+        self._started = True
+        self._events = Events()
+        rgb, depth, _ = self._camera.render(self._position)
+        return Observation(rgb, depth, self._imu())
+
+    def step(self, action) -> tuple[Observation, float, bool, bool, Events]:
+        """Apply ``action = (vy, vz)`` in [-1, 1]^2 for one control period.
+
+        Returns:
+            ``(observation, reward, terminated, truncated, events)``.
+
+        Raises:
+            ValueError: an action of the wrong shape or dtype, or with NaN or inf.
+            RuntimeError: stepping before ``reset`` or after the episode ended.
+        """
+        self._check_open()
+        if not self._started:
+            raise RuntimeError("step() before reset(): call reset() to start an episode")
+        if self._done:
+            raise RuntimeError("the episode has ended (collision, success or step cap); call reset() first")
+        command, clipped = self._check_action(action)
+        cfg = self.config
+        v_cmd = np.array([cfg.forward_speed, *(command * cfg.max_speed)])
+        dt = cfg.dt / cfg.substeps
+        hit = NO_OBSTACLE
+        for _ in range(cfg.substeps):
+            self._position = position_step(self._position, self._velocity, v_cmd, dt, cfg.tau)
+            self._velocity = velocity_step(self._velocity, v_cmd, dt, cfg.tau)
+            hit = self._contact()
+            if hit != NO_OBSTACLE:
+                break
+        self._acceleration = (v_cmd - self._velocity) / cfg.tau
+        self._acceleration[0] = 0.0
+        self._steps += 1
+        collision = hit != NO_OBSTACLE
+        rgb, depth, seg = self._camera.render(self._position, segmentation=hit > SHELL)
+        side = hit > SHELL and not self._obstacle_in_front(depth, seg)
+        x = float(self._position[0])
+        success = not collision and x >= CORRIDOR_LENGTH
+        self._events = Events(
+            distance=x,
+            obstacles_passed=sum(o.x1 + cfg.uav_radius < x for o in self.layout.obstacles),
+            collision=collision,
+            side_collision=side,
+            collided_obstacle=self.layout.obstacles[hit - 1].id if hit > SHELL else hit,
+            success=success,
+            action_clipped=clipped,
+        )
+        terminated = collision or success
+        truncated = not terminated and self._steps >= cfg.step_cap
+        self._done = terminated or truncated
+        reward = REWARD_COLLISION if collision else REWARD_STEP
+        return Observation(rgb, depth, self._imu()), reward, terminated, truncated, self._events
+
+    def _check_action(self, action) -> tuple[np.ndarray, bool]:
+        expected = "expected a float array of shape (2,) = (vy, vz) in [-1, 1]"
+        a = np.asarray(action)
+        if a.dtype.kind != "f":
+            raise ValueError(f"action has dtype {a.dtype}; {expected}")
+        if a.shape != (2,):
+            raise ValueError(f"action has shape {a.shape}; {expected}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action {a.tolist()} holds NaN or inf; {expected}")
+        clipped = bool(np.any(np.abs(a) > 1.0))
+        if clipped:
+            self.clipped_actions += 1
+        return np.clip(a.astype(np.float64), -1.0, 1.0), clipped
+
+    def _contact(self) -> int:
+        """Slot + 1 of the obstacle touched, ``SHELL`` for walls/floor/ceiling, else ``NO_OBSTACLE``."""
+        x, y, z = self._position
+        r = self.config.uav_radius
+        moved = False
+        for obstacle, bodies in zip(self.layout.obstacles, self._world.obstacle_bodies, strict=True):
+            if obstacle.x0 - r <= x <= obstacle.x1 + r:
+                if not moved:
+                    p.resetBasePositionAndOrientation(
+                        self._world.uav, self._position.tolist(), (0, 0, 0, 1), physicsClientId=self._client
+                    )
+                    moved = True
+                for body in bodies:
+                    if p.getClosestPoints(self._world.uav, body, 0.0, physicsClientId=self._client):
+                        return obstacle.slot + 1
+        if abs(y) + r > HALF_WIDTH or z - r < 0.0 or z + r > CORRIDOR_HEIGHT:
+            return SHELL
+        return NO_OBSTACLE
+
+    def _obstacle_in_front(self, depth: np.ndarray, seg: np.ndarray) -> bool:
+        """Any obstacle pixel nearer than ``side_range`` in the frame taken at the contact."""
+        bodies = np.fromiter(self._world.body_to_slot, dtype=np.int32)
+        near = depth <= self.config.side_range
+        return bool(np.any(np.isin(seg[near], bodies)))
+
+    def _imu(self) -> np.ndarray:
+        return imu_reading(self._velocity, self._acceleration, noise=self.config.imu_noise, rng=self._rng)
+
+    # ----------------------------------------------------------------------------------- views
+    def render_chase(self) -> np.ndarray:
+        """A chase view from behind the UAV, which is drawn as a red sphere: ``[240, 320, 3]`` uint8."""
+        self._check_open()
+        marker, cid = self._world.marker, self._client
+        p.resetBasePositionAndOrientation(marker, self._position.tolist(), (0, 0, 0, 1), physicsClientId=cid)
+        image = render_chase(cid, self._position, self._camera.renderer)
+        p.resetBasePositionAndOrientation(marker, PARKED, (0, 0, 0, 1), physicsClientId=cid)
+        return image
+
+    # ----------------------------------------------------------------------------------- life
+    def _check_open(self) -> None:
+        if self._client is None:
+            raise RuntimeError("this CorridorSim is closed")
+
+    def close(self) -> None:
+        """Disconnect from pybullet; closing twice is harmless."""
+        if self._client is not None:
+            p.disconnect(self._client)
+            self._client = None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
