@@ -6,8 +6,6 @@ from torchrl_vaenav.sim.obstacles import OBSTACLES
 from torchrl_vaenav.sim.reference import ReferencePolicy
 from torchrl_vaenav.sim.simulator import CorridorSim, Events, Observation
 
-
-
 __all__ = [
     "OBSTACLES",
     "REARRANGED_ORDER",

@@ -12,6 +12,7 @@ import numpy as np
 import pybullet as p
 
 from torchrl_vaenav.sim.config import SimConfig
+from torchrl_vaenav.sim.world import SHELL_X0
 
 LIGHT = {
     "lightDirection": (-0.4, 0.3, 1.0),
@@ -73,7 +74,8 @@ def render_chase(client: int, position, renderer: int = p.ER_TINY_RENDERER) -> n
     """A third-person view from behind and above ``position``: ``[240, 320, 3]`` uint8."""
     x, y, z = position
     w, h = CHASE_SIZE
-    view = p.computeViewMatrix((x - 3.0, y * 0.5, z + 1.0), (x + 2.0, y, z - 0.3), (0, 0, 1), physicsClientId=client)
+    eye = (max(x - 2.0, SHELL_X0 + 0.3), 0.5 * y, z + 0.8)  # behind and above, inside the shell
+    view = p.computeViewMatrix(eye, (x + 2.0, y, z - 0.2), (0, 0, 1), physicsClientId=client)
     proj = p.computeProjectionMatrixFOV(fov=60.0, aspect=w / h, nearVal=0.05, farVal=30.0)
     _, _, rgba, _, _ = p.getCameraImage(
         w,

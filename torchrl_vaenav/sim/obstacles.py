@@ -199,9 +199,7 @@ def place(
     Edges on a corridor wall stay on the wall, so a half wall stays anchored while its free edge moves.
     """
     half = 0.5 * spec.thickness
-    boxes = tuple(
-        Box(r, x - half, x + half) for r in (p.shifted(dy) for p in spec.parts) if not r.is_empty()
-    )
+    boxes = tuple(Box(r, x - half, x + half) for r in (p.shifted(dy) for p in spec.parts) if not r.is_empty())
     passages = tuple(r for r in (p.shifted(dy) for p in spec.passages) if not r.is_empty())
     sphere = None if spec.sphere is None else Sphere(spec.sphere.y + dy, spec.sphere.z, spec.sphere.radius)
     return PlacedObstacle(

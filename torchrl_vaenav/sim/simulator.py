@@ -76,11 +76,14 @@ class CorridorSim:
         self.config = config
         self._rng = np.random.default_rng(seed)
         self._client = p.connect(p.DIRECT)
+        self._egl_plugin = None
         if config.renderer == "egl":
             self._load_egl()
         self._fixed_layout = self._fixed_layout_or_none()
         layout = self._fixed_layout or make_layout("random", self._rng)
-        self._world: World = build_world(self._client, layout, uav_radius=config.uav_radius)
+        self._world: World = build_world(
+            self._client, layout, uav_radius=config.uav_radius, meshes=config.renderer == "tiny"
+        )
         self._camera = Camera(self._client, config)
         self.clipped_actions = 0
         self._position = np.zeros(3)
@@ -96,10 +99,13 @@ class CorridorSim:
         import pkgutil
 
         loader = pkgutil.get_loader("eglRenderer")
-        plugin = -1 if loader is None else p.loadPlugin(loader.get_filename(), "_eglRendererPlugin")
+        plugin = -1
+        if loader is not None:
+            plugin = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=self._client)
         if plugin < 0:
             p.disconnect(self._client)
             raise RuntimeError("renderer='egl' was requested but the EGL plugin did not load; use renderer='tiny'")
+        self._egl_plugin = plugin
 
     def _fixed_layout_or_none(self) -> Layout | None:
         cfg = self.config
@@ -190,6 +196,7 @@ class CorridorSim:
             hit = self._contact()
             if hit != NO_OBSTACLE:
                 break
+        p.resetBasePositionAndOrientation(self._world.uav, PARKED, (0, 0, 0, 1), physicsClientId=self._client)
         self._acceleration = (v_cmd - self._velocity) / cfg.tau
         self._acceleration[0] = 0.0
         self._steps += 1
@@ -273,6 +280,8 @@ class CorridorSim:
     def close(self) -> None:
         """Disconnect from pybullet; closing twice is harmless."""
         if self._client is not None:
+            if self._egl_plugin is not None:
+                p.unloadPlugin(self._egl_plugin, physicsClientId=self._client)
             p.disconnect(self._client)
             self._client = None
 

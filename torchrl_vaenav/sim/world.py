@@ -22,7 +22,7 @@ SHELL_X1 = CORRIDOR_LENGTH + 3.0  # ... and ends with an end wall beyond the fin
 SHELL_THICKNESS = 0.1  # m
 CELL = 1.0  # m, size of a checker cell on walls, floor and ceiling
 SEGMENT = 4.0  # m: the shell is cut into 4 m pieces; TinyRenderer fills long triangles slowly
-PARKED = (0.0, 0.0, -50.0)  # where the chase-view marker waits, out of every view
+PARKED = (0.0, 0.0, -50.0)  # where the UAV's collision body and the chase marker wait, out of every view
 
 # (wall colours a/b, floor a/b, ceiling a/b) per texture style, RGB 0..255
 _STYLES = (
@@ -116,6 +116,7 @@ class World:
     body_to_slot: dict[int, int]
     uav: int
     marker: int
+    meshes: bool = True
 
     def remove_obstacles(self) -> None:
         for bodies in self.obstacle_bodies:
@@ -125,18 +126,35 @@ class World:
         self.body_to_slot = {}
 
 
-def build_shell(cid: int, style: int) -> list[int]:
-    """Floor, ceiling and side walls (1 m checker cells: depth cues by perspective), back and end walls."""
+def _panel(cid: int, corners, texture: int, inward) -> int:
+    """The box version of :func:`_quad` (the texture spans the whole face), for the EGL renderer,
+    whose plugin cannot draw meshes given by vertices."""
+    c = np.asarray(corners, dtype=float)
+    lo, hi = c.min(axis=0), c.max(axis=0)
+    t = SHELL_THICKNESS
+    offset = -np.asarray(inward, dtype=float) * t
+    half = np.maximum((hi - lo) / 2, t)
+    body = _box(cid, ((lo + hi) / 2 + offset).tolist(), half.tolist(), (1, 1, 1, 1), collision=False)
+    p.changeVisualShape(body, -1, textureUniqueId=texture, specularColor=(0, 0, 0), physicsClientId=cid)
+    return body
+
+
+def build_shell(cid: int, style: int, *, meshes: bool = True) -> list[int]:
+    """Floor, ceiling and side walls (1 m checker cells: depth cues by perspective), back and end walls.
+
+    ``meshes=False`` builds the surfaces from textured boxes instead (for the EGL renderer).
+    """
     wall_tex, floor_tex, ceil_tex = (p.loadTexture(f, physicsClientId=cid) for f in texture_files(style))
     x0, x1, w, h = SHELL_X0, SHELL_X1, HALF_WIDTH, CORRIDOR_HEIGHT
+    _quad_or_panel = _quad if meshes else _panel
     bodies = []
     for a in np.arange(x0, x1, SEGMENT):
         b = min(a + SEGMENT, x1)
         bodies += [
-            _quad(cid, [(a, -w, 0), (b, -w, 0), (b, w, 0), (a, w, 0)], floor_tex, (0, 0, 1)),
-            _quad(cid, [(a, -w, h), (b, -w, h), (b, w, h), (a, w, h)], ceil_tex, (0, 0, -1)),
-            _quad(cid, [(a, w, 0), (b, w, 0), (b, w, h), (a, w, h)], wall_tex, (0, -1, 0)),
-            _quad(cid, [(a, -w, 0), (b, -w, 0), (b, -w, h), (a, -w, h)], wall_tex, (0, 1, 0)),
+            _quad_or_panel(cid, [(a, -w, 0), (b, -w, 0), (b, w, 0), (a, w, 0)], floor_tex, (0, 0, 1)),
+            _quad_or_panel(cid, [(a, -w, h), (b, -w, h), (b, w, h), (a, w, h)], ceil_tex, (0, 0, -1)),
+            _quad_or_panel(cid, [(a, w, 0), (b, w, 0), (b, w, h), (a, w, h)], wall_tex, (0, -1, 0)),
+            _quad_or_panel(cid, [(a, -w, 0), (b, -w, 0), (b, -w, h), (a, -w, h)], wall_tex, (0, 1, 0)),
         ]
     t = SHELL_THICKNESS
     for x, rgba in ((x0 - t, (0.3, 0.3, 0.35, 1)), (x1 + t, (0.35, 0.45, 0.35, 1))):
@@ -166,15 +184,17 @@ def build_obstacles(cid: int, layout: Layout) -> tuple[list[list[int]], dict[int
     return per_slot, body_to_slot
 
 
-def build_world(cid: int, layout: Layout, *, uav_radius: float) -> World:
+def build_world(cid: int, layout: Layout, *, uav_radius: float, meshes: bool = True) -> World:
     """Build the shell, the obstacles, the UAV's collision sphere and the chase-view marker."""
-    shell = build_shell(cid, layout.texture_style)
+    shell = build_shell(cid, layout.texture_style, meshes=meshes)
     per_slot, body_to_slot = build_obstacles(cid, layout)
     col = p.createCollisionShape(p.GEOM_SPHERE, radius=uav_radius, physicsClientId=cid)
-    uav = p.createMultiBody(0, col, -1, basePosition=(0, 0, 2.5), physicsClientId=cid)
+    # TinyRenderer draws the collision shape of a body without a visual one, so the UAV's sphere
+    # waits at PARKED and visits the UAV's position only for contact queries.
+    uav = p.createMultiBody(0, col, -1, basePosition=PARKED, physicsClientId=cid)
     vis = p.createVisualShape(p.GEOM_SPHERE, radius=uav_radius, rgbaColor=(0.9, 0.1, 0.1, 1), physicsClientId=cid)
     marker = p.createMultiBody(0, -1, vis, basePosition=PARKED, physicsClientId=cid)
-    return World(cid, layout, shell, per_slot, body_to_slot, uav, marker)
+    return World(cid, layout, shell, per_slot, body_to_slot, uav, marker, meshes)
 
 
 def set_layout(world: World, layout: Layout) -> None:
@@ -184,6 +204,6 @@ def set_layout(world: World, layout: Layout) -> None:
     if layout.texture_style != world.layout.texture_style:
         for b in world.shell:
             p.removeBody(b, physicsClientId=cid)
-        world.shell = build_shell(cid, layout.texture_style)
+        world.shell = build_shell(cid, layout.texture_style, meshes=world.meshes)
     world.obstacle_bodies, world.body_to_slot = build_obstacles(cid, layout)
     world.layout = layout

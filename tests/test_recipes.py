@@ -1,0 +1,33 @@
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_fly_reference_recipe():
+    out = subprocess.run(
+        [sys.executable, "recipes/fly_reference.py", "--flights", "3", "--width", "32", "--height", "16"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "reference policy, train layout" in out.stdout
+    assert "reference policy, rearranged layout" in out.stdout
+    assert "| O7 | O5 | O8 | O9 | O2 | O1 | O6 | O4 | O3 |" in out.stdout
+
+
+def test_fly_reference_rejects_zero_flights():
+    out = subprocess.run(
+        [sys.executable, "recipes/fly_reference.py", "--flights", "0"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert out.returncode == 2 and "--flights must be at least 1" in out.stderr
+
+
+def test_bench_cli_rejects_bad_values():
+    out = subprocess.run(
+        [sys.executable, "-m", "torchrl_vaenav.bench", "env", "--steps", "0"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert out.returncode == 2 and "--steps must be at least 1" in out.stderr

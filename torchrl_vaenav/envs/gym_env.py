@@ -1,0 +1,103 @@
+"""``CorridorGymEnv``: the corridor simulator as a gymnasium environment."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from torchrl_vaenav.sim import CorridorSim, SimConfig
+
+
+class CorridorGymEnv(gymnasium.Env):
+    """A UAV flying a 36 m obstacle corridor at 1 m/s, steered from a forward monocular camera.
+
+    ## Description
+
+    The corridor of "Monocular vision guided deep reinforcement learning UAV systems with
+    representation learning perception" (section 4.2): 36 m long, 5 m wide, 5 m high, with one of nine
+    obstacles every 4 m. The UAV keeps 1 m/s along the corridor and chooses its lateral and vertical
+    velocity. The same simulator backs the TorchRL :class:`~torchrl_vaenav.envs.CorridorEnv`.
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``: the commanded ``(vy, vz)`` as a fraction of ``max_speed``
+    (default 1 m/s), tracked with a first-order lag (``tau`` = 0.2 s). Finite actions outside the
+    box are clipped (``info["action_clipped"]``); NaN, inf, a wrong shape or dtype raise ``ValueError``.
+
+    ## Observation Space
+
+    ``Dict`` of ``pixels`` ``Box(0, 255, (H, W, 3), uint8)`` (RGB, channels last as cameras give it),
+    ``depth`` ``Box(0, 1, (H, W, 1), float32)`` (metric depth over the far plane, 10 m by default) and
+    ``imu`` ``Box(-b, b, (10,), float32)``, ``b`` twice the largest speed and acceleration (velocity, acceleration, attitude quaternion w x y z).
+
+    ## Rewards
+
+    +0.2 for every step without collision, -2.0 for a collision (paper Table 3).
+
+    ## Starting State
+
+    The start line ``x = 0``, the corridor's centre, offset by a uniform jitter of up to
+    ``start_jitter`` (0.3 m) in y and z drawn from the seeded generator.
+
+    ## Episode End
+
+    Terminated on any collision (obstacle, wall, floor, ceiling) or on reaching ``x = 36 m``;
+    truncated at the step cap (``max_steps``, default the corridor's steps plus 10%). ``info`` holds
+    the events: ``distance`` (m), ``obstacles_passed``, ``collision``, ``side_collision``,
+    ``collided_obstacle``, ``success`` and ``action_clipped``.
+
+    ## Arguments
+
+    ``gymnasium.make("torchrl_vaenav/Corridor-v0", render_mode="rgb_array", layout="rearranged",
+    width=178, height=72, control_hz=5.0, ...)``: any field of :class:`~torchrl_vaenav.sim.SimConfig`.
+    ``render_mode="rgb_array"`` returns a 320 x 240 chase view for videos.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 5}
+
+    def __init__(self, render_mode: str | None = None, config: SimConfig | None = None, **overrides) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        config = dataclasses.replace(config or SimConfig(), **overrides)
+        self.render_mode = render_mode
+        self.sim = CorridorSim(config)
+        self.metadata = {**self.metadata, "render_fps": config.control_hz}
+        h, w = config.height, config.width
+        # twice the largest speed (m/s) and acceleration (m/s^2) the kinematics can produce
+        imu_bound = 2.0 * (config.forward_speed + config.max_speed * (1.0 + 2.0 / config.tau))
+        self.observation_space = spaces.Dict(
+            {
+                "pixels": spaces.Box(0, 255, shape=(h, w, 3), dtype=np.uint8),
+                "depth": spaces.Box(0.0, 1.0, shape=(h, w, 1), dtype=np.float32),
+                "imu": spaces.Box(-imu_bound, imu_bound, shape=(10,), dtype=np.float32),
+            }
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+    def _obs(self, obs) -> dict:
+        return {"pixels": obs.pixels, "depth": (obs.depth / self.sim.config.far)[..., None], "imu": obs.imu}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs = self.sim.reset(seed=seed)
+        return self._obs(obs), dataclasses.asdict(self.sim.events)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, events = self.sim.step(action)
+        return self._obs(obs), reward, terminated, truncated, dataclasses.asdict(events)
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self.sim.render_chase()
+        return None
+
+    def close(self) -> None:
+        self.sim.close()

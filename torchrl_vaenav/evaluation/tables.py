@@ -1,0 +1,26 @@
+"""Markdown flight tables in the layout of the paper's Tables 5-9."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from torchrl_vaenav.evaluation.metrics import summarise
+from torchrl_vaenav.evaluation.records import FlightRecord
+
+
+def flight_table(records: Sequence[FlightRecord], *, title: str) -> str:
+    """Per obstacle (in layout order): times avoided and avoidance rate; then the averages."""
+    order = records[0].layout
+    if any(r.layout != order for r in records):
+        raise ValueError("flight_table needs records of one layout; split them by layout first")
+    s = summarise(records, len(order))
+    head = "| | " + " | ".join(f"O{i}" for i in order) + " |"
+    rule = "|---" * (len(order) + 1) + "|"
+    times = "| times avoided | " + " | ".join(str(t) for t in s["times_avoided"]) + " |"
+    rates = "| avoidance rate | " + " | ".join(f"{100 * r:.1f}%" for r in s["avoidance_rates"]) + " |"
+    footer = (
+        f"flights {s['flights']} · average distance {s['average_distance_m']:.1f} m · "
+        f"average avoidance rate (Eq. 2) {100 * s['average_avoidance_rate']:.1f}% · "
+        f"success {100 * s['success_rate']:.1f}% · side collisions {s['side_collisions']}"
+    )
+    return "\n".join([f"### {title}", "", head, rule, times, rates, "", footer, ""])
