@@ -32,7 +32,8 @@ class CorridorGymEnv(gymnasium.Env):
 
     ``Dict`` of ``pixels`` ``Box(0, 255, (H, W, 3), uint8)`` (RGB, channels last as cameras give it),
     ``depth`` ``Box(0, 1, (H, W, 1), float32)`` (metric depth over the far plane, 10 m by default) and
-    ``imu`` ``Box(-b, b, (10,), float32)``, ``b`` twice the largest speed and acceleration (velocity, acceleration, attitude quaternion w x y z).
+    ``imu`` ``Box(-b, b, (10,), float32)`` (velocity, acceleration, attitude quaternion w x y z; ``b`` is
+    twice the largest speed and acceleration the kinematics allow).
 
     ## Rewards
 
