@@ -1,0 +1,84 @@
+"""Fit the Conv-VAE alone on frames flown in the corridor; write depth figures and per-obstacle errors.
+
+    python recipes/fit_vae.py [--frames 3000] [--updates 1500] [--out outputs/vae] ...
+
+Writes ``vae.pt`` (the trained VAE), ``depth_by_obstacle.png`` (RGB / true depth / predicted depth per
+obstacle), ``depth_by_obstacle.md`` and ``losses.csv``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import time
+from pathlib import Path
+
+import torch
+
+from torchrl_vaenav.checkpoint import save_vae
+from torchrl_vaenav.models import ConvVAE
+from torchrl_vaenav.training import collect_frames, depth_error_by_obstacle, depth_figure, fit_vae
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=3000, help="frames to collect")
+    parser.add_argument("--updates", type=int, default=1500, help="VAE updates")
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--beta", type=float, default=1.0, help="weight of the KL term")
+    parser.add_argument("--layout", default="train", help="train, rearranged, random or ids like 7-5-8")
+    parser.add_argument("--action-noise", type=float, default=0.5, help="std of the noise on the scripted flights")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("outputs/vae"))
+    args = parser.parse_args(argv)
+    for name in ("frames", "updates", "batch_size"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
+    if args.batch_size > args.frames:
+        parser.error(f"--batch-size {args.batch_size} exceeds --frames {args.frames}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(args.seed)
+    t0 = time.perf_counter()
+    train = collect_frames(args.frames, layout=args.layout, seed=args.seed, action_noise=args.action_noise)
+    test = collect_frames(
+        max(args.frames // 4, 1), layout=args.layout, seed=args.seed + 1, action_noise=args.action_noise
+    )
+    vae = ConvVAE()
+    before = depth_error_by_obstacle(vae, test)
+    result = fit_vae(
+        vae, train, updates=args.updates, batch_size=args.batch_size, lr=args.lr, beta=args.beta, seed=args.seed
+    )
+    after = depth_error_by_obstacle(vae, test)
+    save_vae(args.out / "vae.pt", vae)
+    depth_figure(vae, test, args.out / "depth_by_obstacle.png")
+    with open(args.out / "losses.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["update", "loss", "depth_error_m"])
+        writer.writerows(
+            [i, loss, err] for i, (loss, err) in enumerate(zip(result.losses, result.depth_errors_m, strict=True))
+        )
+    lines = [
+        f"Depth error per obstacle on {sum(v['frames'] for v in after.values())} held-out frames "
+        f"(next obstacle within 4 m), after {args.updates} updates on {args.frames} frames "
+        f"(`python recipes/fit_vae.py --frames {args.frames} --updates {args.updates}`):",
+        "",
+        "| obstacle | frames | depth error before (m) | depth error after (m) |",
+        "|---|---|---|---|",
+    ]
+    lines += [
+        f"| O{o} | {after[o]['frames']} | {before[o]['depth_error_m']:.3f} | {after[o]['depth_error_m']:.3f} |"
+        for o in sorted(after)
+    ]
+    table = "\n".join(lines) + "\n"
+    (args.out / "depth_by_obstacle.md").write_text(table)
+    print(table)
+    print(
+        f"wrote {args.out}/vae.pt, depth_by_obstacle.png, depth_by_obstacle.md, losses.csv "
+        f"({time.perf_counter() - t0:.0f} s)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,82 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from torchrl_vaenav import keys
+from torchrl_vaenav.checkpoint import load_vae
+from torchrl_vaenav.models import ConvVAE
+from torchrl_vaenav.training import collect_frames, depth_error_by_obstacle, depth_figure, fit_vae
+from torchrl_vaenav.training.vae_pretrain import AHEAD, NEXT_OBSTACLE
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return collect_frames(120, seed=0, progress=False)
+
+
+def test_collect_frames(frames):
+    assert frames[keys.PIXELS].shape == (120, 3, 72, 178) and frames[keys.PIXELS].dtype == torch.uint8
+    assert frames[keys.DEPTH].shape == (120, 1, 72, 178)
+    assert 0 <= frames[keys.DEPTH].min() and frames[keys.DEPTH].max() <= 1
+    assert set(frames[NEXT_OBSTACLE].tolist()) <= set(range(10))
+    assert (frames[AHEAD][frames[NEXT_OBSTACLE] > 0] > -1.0).all()
+
+
+def test_fit_lowers_the_loss_and_reports_per_obstacle(frames, tmp_path):
+    torch.manual_seed(0)
+    vae = ConvVAE()
+    result = fit_vae(vae, frames, updates=40, batch_size=16, lr=2e-3, progress=False)
+    assert len(result.losses) == 40
+    assert sum(result.losses[-5:]) < 0.75 * sum(result.losses[:5])
+    errors = depth_error_by_obstacle(vae, frames)
+    assert errors and all(v["frames"] > 0 and v["depth_error_m"] >= 0 for v in errors.values())
+    depth_figure(vae, frames, tmp_path / "fig.png")
+    assert (tmp_path / "fig.png").stat().st_size > 1000
+
+
+def test_fit_rejects_bad_budgets(frames):
+    with pytest.raises(ValueError, match="exceeds the 120 frames"):
+        fit_vae(ConvVAE(), frames, updates=1, batch_size=500, progress=False)
+    with pytest.raises(ValueError, match="must be positive"):
+        fit_vae(ConvVAE(), frames, updates=0, progress=False)
+
+
+def test_fit_vae_recipe(tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            "recipes/fit_vae.py",
+            "--frames",
+            "64",
+            "--updates",
+            "3",
+            "--batch-size",
+            "8",
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "| obstacle | frames | depth error before (m) | depth error after (m) |" in out.stdout
+    for name in ("vae.pt", "depth_by_obstacle.png", "depth_by_obstacle.md", "losses.csv"):
+        assert (tmp_path / name).exists(), name
+    assert isinstance(load_vae(tmp_path / "vae.pt"), ConvVAE)
+
+
+def test_fit_vae_recipe_rejects_bad_input(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "recipes/fit_vae.py", "--frames", "4", "--batch-size", "8", "--out", str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 2 and "--batch-size 8 exceeds --frames 4" in out.stderr

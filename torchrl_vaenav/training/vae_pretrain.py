@@ -1,0 +1,170 @@
+"""Fit the VAE alone on corridor frames: collection, training, and depth error per obstacle.
+
+Useful on its own (does the perception see the obstacles?) and as a warm-up before RL.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from tqdm.auto import tqdm
+
+from torchrl_vaenav import keys
+from torchrl_vaenav.models import ConvVAE
+from torchrl_vaenav.objectives import VAELoss
+from torchrl_vaenav.sim import CorridorSim, ReferencePolicy
+from torchrl_vaenav.sim.layouts import LayoutSpec
+
+NEXT_OBSTACLE = "next_obstacle"  # id of the next obstacle ahead (0 when none is left)
+AHEAD = "ahead_m"  # distance from the UAV's centre to that obstacle's near face (m)
+
+
+def collect_frames(
+    frames: int,
+    *,
+    layout: LayoutSpec = "train",
+    seed: int = 0,
+    action_noise: float = 0.5,
+    progress: bool = True,
+) -> TensorDict:
+    """Fly the reference policy with Gaussian action noise (std ``action_noise``) and keep every frame.
+
+    The noise makes flights wander and sometimes crash, so frames cover near misses and varied
+    positions, not only the scripted line.
+
+    Returns:
+        A TensorDict of ``frames`` entries: ``pixels`` [3, 72, 178] uint8, ``depth`` [1, 72, 178]
+        float32 in [0, 1], ``next_obstacle`` int64 and ``ahead_m`` float32.
+    """
+    if frames < 1:
+        raise ValueError(f"frames must be at least 1, got {frames}")
+    sim = CorridorSim(layout=layout, seed=seed)
+    policy, rng = ReferencePolicy(), np.random.default_rng(seed)
+    far, radius = sim.config.far, sim.config.uav_radius
+    pixels, depth, nxt, ahead = [], [], [], []
+    obs = sim.reset()
+    bar = tqdm(total=frames, desc="collecting frames", disable=not progress, leave=False)
+    while len(pixels) < frames:
+        x = sim.position[0]
+        upcoming = [o for o in sim.layout.obstacles if o.x1 + radius >= x]
+        pixels.append(obs.pixels.transpose(2, 0, 1))
+        depth.append(obs.depth[None] / far)
+        nxt.append(upcoming[0].id if upcoming else 0)
+        ahead.append(upcoming[0].x0 - x if upcoming else np.inf)
+        bar.update(1)
+        action = policy(sim) + rng.normal(0.0, action_noise, size=2).astype(np.float32)
+        obs = sim.step(np.clip(action, -1, 1))[0]
+        if sim.done:
+            obs = sim.reset()
+    bar.close()
+    sim.close()
+    return TensorDict(
+        {
+            keys.PIXELS: torch.from_numpy(np.stack(pixels)),
+            keys.DEPTH: torch.from_numpy(np.stack(depth)),
+            NEXT_OBSTACLE: torch.tensor(nxt),
+            AHEAD: torch.tensor(ahead, dtype=torch.float32),
+        },
+        batch_size=[frames],
+    )
+
+
+@dataclass
+class FitResult:
+    losses: list[float]
+    depth_errors_m: list[float]
+
+
+def fit_vae(
+    vae: ConvVAE,
+    data: TensorDict,
+    *,
+    updates: int,
+    batch_size: int = 64,
+    lr: float = 1e-3,
+    beta: float = 1.0,
+    far: float = 10.0,
+    seed: int = 0,
+    progress: bool = True,
+) -> FitResult:
+    """Train ``vae`` with :class:`~torchrl_vaenav.objectives.VAELoss` on minibatches of ``data``.
+
+    The frames go into a TorchRL ``TensorDictReplayBuffer``, as they do during RL training.
+    """
+    if updates < 1 or batch_size < 1 or lr <= 0:
+        raise ValueError(f"updates, batch_size and lr must be positive, got {updates}, {batch_size}, {lr}")
+    if batch_size > data.numel():
+        raise ValueError(f"batch_size {batch_size} exceeds the {data.numel()} frames collected")
+    torch.manual_seed(seed)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(data.numel()), batch_size=batch_size)
+    buffer.extend(data.select(keys.PIXELS, keys.DEPTH))
+    loss_fn = VAELoss(vae, beta=beta, far=far)
+    optim = torch.optim.Adam(vae.parameters(), lr=lr)
+    result = FitResult([], [])
+    bar = tqdm(range(updates), desc="fitting the VAE", disable=not progress, leave=False)
+    for _ in bar:
+        out = loss_fn(buffer.sample())
+        optim.zero_grad()
+        out["loss"].backward()
+        optim.step()
+        result.losses.append(out["loss"].item())
+        result.depth_errors_m.append(out["depth_error_m"].item())
+        bar.set_postfix(loss=f"{result.losses[-1]:.1f}", depth_err_m=f"{result.depth_errors_m[-1]:.3f}")
+    return result
+
+
+@torch.no_grad()
+def depth_error_by_obstacle(
+    vae: ConvVAE, data: TensorDict, *, far: float = 10.0, within_m: float = 4.0, batch_size: int = 256
+) -> dict[int, dict]:
+    """Mean absolute depth error (m) of frames whose next obstacle lies within ``within_m`` ahead."""
+    out = {}
+    for obstacle in sorted(set(data[NEXT_OBSTACLE].tolist()) - {0}):
+        mask = (data[NEXT_OBSTACLE] == obstacle) & (data[AHEAD] <= within_m)
+        subset = data[mask]
+        if subset.numel() == 0:
+            continue
+        errors = []
+        for chunk in subset.split(batch_size):
+            pred = vae.decoder(vae.encode(chunk[keys.PIXELS]))
+            errors.append((pred - chunk[keys.DEPTH]).abs().mean((-3, -2, -1)) * far)
+        errors = torch.cat(errors)
+        out[obstacle] = {"frames": subset.numel(), "depth_error_m": errors.mean().item()}
+    return out
+
+
+@torch.no_grad()
+def depth_figure(vae: ConvVAE, data: TensorDict, path, *, ahead_m: tuple[float, float] = (1.0, 3.0)) -> None:
+    """Save a figure: per obstacle, the RGB frame, the true depth and the VAE's depth."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = []
+    for obstacle in sorted(set(data[NEXT_OBSTACLE].tolist()) - {0}):
+        mask = (data[NEXT_OBSTACLE] == obstacle) & (data[AHEAD] >= ahead_m[0]) & (data[AHEAD] <= ahead_m[1])
+        idx = torch.nonzero(mask).flatten()
+        if len(idx):
+            rows.append((obstacle, data[idx[len(idx) // 2]]))
+    if not rows:
+        raise ValueError("no frame with an obstacle ahead in the data")
+    fig, axes = plt.subplots(len(rows), 3, figsize=(9, 1.3 * len(rows)), squeeze=False)
+    for (obstacle, frame), ax in zip(rows, axes, strict=True):
+        pred = vae.decoder(vae.encode(frame[keys.PIXELS]))
+        ax[0].imshow(frame[keys.PIXELS].permute(1, 2, 0).numpy())
+        ax[1].imshow(frame[keys.DEPTH][0].numpy(), cmap="viridis", vmin=0, vmax=1)
+        ax[2].imshow(pred[0].numpy(), cmap="viridis", vmin=0, vmax=1)
+        ax[0].set_ylabel(f"O{obstacle}", rotation=0, labelpad=14)
+        for a in ax:
+            a.set_xticks([])
+            a.set_yticks([])
+    for a, title in zip(axes[0], ("RGB", "true depth", "VAE depth"), strict=True):
+        a.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,47 @@
+"""``make_transforms``: the state construction of each model, from TorchRL's own transforms."""
+
+from __future__ import annotations
+
+from torchrl.envs.transforms import CatFrames, CatTensors, Compose, UnsqueezeTransform
+
+from torchrl_vaenav import keys
+from torchrl_vaenav.models.vae import ConvVAE
+from torchrl_vaenav.transforms.vae_encode import VAEEncode
+
+MODELS = ("single", "continuous", "stm", "mobilenet")
+
+
+def make_transforms(model: str, vae: ConvVAE | None, *, frames: int = 4) -> Compose:
+    """The transforms that build ``state`` for ``model`` (paper sections 3.2-3.4, 4.5).
+
+    ============  ===================================================================  ===============
+    model         transforms                                                           ``state``
+    ============  ===================================================================  ===============
+    single        VAEEncode, CatTensors([latent])                                      ``[32]``
+    continuous    VAEEncode, CatTensors([latent]), Unsqueeze(-2), CatFrames(frames)    ``[4, 32]``
+    stm           VAEEncode, CatTensors([latent, imu]), Unsqueeze(-2), CatFrames       ``[4, 42]``
+    mobilenet     none: the network reads ``pixels`` itself                            (no ``state``)
+    ============  ===================================================================  ===============
+
+    ``CatTensors`` keeps its inputs (``del_keys=False``) and their order (``sort=False``: latent first,
+    then IMU). ``CatFrames`` pads the start of an episode by repeating its first frame.
+
+    Raises:
+        ValueError: an unknown model, a missing VAE, or ``frames < 1``.
+    """
+    if model not in MODELS:
+        raise ValueError(f"unknown model {model!r}; accepted: {list(MODELS)}")
+    if model == "mobilenet":
+        return Compose()
+    if vae is None:
+        raise ValueError(f"model {model!r} needs a ConvVAE to encode its pixels")
+    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
+        raise ValueError(f"frames must be a positive integer (the paper stacks 4), got {frames!r}")
+    inputs = [keys.LATENT, keys.IMU] if model == "stm" else [keys.LATENT]
+    steps = [VAEEncode(vae), CatTensors(inputs, out_key=keys.STATE, del_keys=False, sort=False)]
+    if model != "single":
+        steps += [
+            UnsqueezeTransform(dim=-2, in_keys=[keys.STATE], out_keys=[keys.STATE]),
+            CatFrames(N=frames, dim=-2, in_keys=[keys.STATE], out_keys=[keys.STATE]),
+        ]
+    return Compose(*steps)
