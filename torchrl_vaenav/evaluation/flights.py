@@ -48,3 +48,37 @@ def fly_reference(
     finally:
         sim.close()
     return records
+
+
+def fly_policy(env, policy, seeds: Iterable[int], *, progress: bool = True, desc: str = "test flights"):
+    """Fly a TorchRL ``policy`` once per seed on ``env`` (a ``CorridorEnv``, possibly transformed).
+
+    Each flight reseeds the env (the seed sets the start jitter, as for :func:`fly_reference`) and runs
+    deterministically (``ExplorationType.DETERMINISTIC``) until the episode ends.
+    """
+    import torch
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_vaenav import keys
+
+    base = env.base_env if hasattr(env, "base_env") else env
+    cap = base.config.step_cap
+    records = []
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        for seed in tqdm(list(seeds), desc=desc, disable=not progress, leave=False):
+            env.set_seed(seed)
+            rollout = env.rollout(cap, policy, break_when_any_done=True)
+            last = rollout[-1]["next"]
+            records.append(
+                FlightRecord(
+                    seed=seed,
+                    layout=base.sim.layout.order,
+                    distance=float(last[keys.DISTANCE].item()),
+                    obstacles_passed=int(last[keys.OBSTACLES_PASSED].item()),
+                    collided_obstacle=int(last[keys.COLLIDED_OBSTACLE].item()),
+                    side_collision=bool(last[keys.SIDE_COLLISION].item()),
+                    steps=rollout.shape[0],
+                    success=bool(last[keys.SUCCESS].item()),
+                )
+            )
+    return records

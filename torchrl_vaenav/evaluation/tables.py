@@ -24,3 +24,12 @@ def flight_table(records: Sequence[FlightRecord], *, title: str) -> str:
         f"success {100 * s['success_rate']:.1f}% · side collisions {s['side_collisions']}"
     )
     return "\n".join([f"### {title}", "", head, rule, times, rates, "", footer, ""])
+
+
+def flight_summary_line(summary: dict, *, title: str) -> str:
+    """One line of a :func:`~torchrl_vaenav.evaluation.summarise` result."""
+    return (
+        f"{title}: average distance {summary['average_distance_m']:.1f} m, average avoidance rate (Eq. 2) "
+        f"{100 * summary['average_avoidance_rate']:.1f}%, success {100 * summary['success_rate']:.1f}%, "
+        f"side collisions {summary['side_collisions']}"
+    )

@@ -1,0 +1,3 @@
+# @package model
+name: continuous
+frames: 4

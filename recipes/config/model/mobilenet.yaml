@@ -1,0 +1,3 @@
+# @package model
+name: mobilenet
+frames: 4

@@ -1,0 +1,3 @@
+# @package model
+name: single
+frames: 4

@@ -1,0 +1,3 @@
+# @package model
+name: stm
+frames: 4

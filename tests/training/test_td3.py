@@ -1,0 +1,138 @@
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+from torchrl_vaenav import keys
+from torchrl_vaenav.checkpoint import CheckpointError
+from torchrl_vaenav.config import TrainConfig, validate
+from torchrl_vaenav.models import ConvVAE
+from torchrl_vaenav.training import Trainer, buffer_keys, make_env, train
+from torchrl_vaenav.training.logging import read_scalars
+from torchrl_vaenav.training.states import refresh_states
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def smoke(tmp_path, model="single", **changes) -> TrainConfig:
+    cfg = TrainConfig()
+    cfg.model.name = model
+    cfg.output_dir = str(tmp_path / model)
+    cfg.collector.total_frames, cfg.collector.frames_per_batch, cfg.collector.init_random_frames = 300, 100, 100
+    cfg.replay_buffer.batch_size, cfg.vae.batch_size, cfg.vae.warmup_updates = 16, 8, 2
+    cfg.eval.every_frames, cfg.eval.flights, cfg.eval.final_flights = 200, 1, 1
+    cfg.checkpoint_every, cfg.logger.backend, cfg.progress = 100, "csv", False
+    cfg.optim.utd_ratio = 0.2
+    for path, value in changes.items():
+        group, _, name = path.rpartition(".")
+        setattr(getattr(cfg, group) if group else cfg, name, value)
+    return cfg
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "match"),
+    [
+        ("model.name", "resnet", "model.name: unknown model 'resnet'; accepted"),
+        ("optim.actor_lr", 0.0, "optim.actor_lr must be a finite number > 0"),
+        ("optim.critic_lr", -1e-3, "optim.critic_lr must be"),
+        ("model.frames", 0, "model.frames must be a finite integer > 0"),
+        ("replay_buffer.batch_size", 10**6, "replay_buffer.batch_size \\(1000000\\) is larger than"),
+        ("collector.exploration", "eps", "collector.exploration: unknown 'eps'; accepted: \\['gaussian', 'ou'\\]"),
+        ("optim.gamma", 1.0, "optim.gamma must lie in \\(0, 1\\)"),
+        ("env.layout", "maze", "unknown layout 'maze'"),
+    ],
+)
+def test_bad_configs(tmp_path, path, value, match):
+    with pytest.raises(ValueError, match=match):
+        validate(smoke(tmp_path, **{path: value}))
+
+
+def test_training_updates_the_env_encoder_and_logs(tmp_path):
+    cfg = smoke(tmp_path, "stm")
+    trainer = Trainer(cfg)
+    encoder = trainer.env.transform[0].encoder
+    assert encoder is trainer.vae.encoder
+    before = {k: v.clone() for k, v in encoder.state_dict().items()}
+    result = trainer.run()
+    trainer.close()
+    assert result.counters.frames == 300 and result.counters.vae_updates > 2 and result.counters.td3_updates > 0
+    assert any(not torch.equal(before[k], v) for k, v in encoder.state_dict().items()), "VAE updates reach the env"
+    scalars = read_scalars(cfg.output_dir)
+    assert {"train/loss_qvalue", "train/loss_reconstruction", "eval/average_avoidance_rate"} <= set(scalars)
+    assert (Path(cfg.output_dir) / "latest.pt").exists() and (Path(cfg.output_dir) / "best.pt").exists()
+
+
+def test_resume_continues_counters_and_curves(tmp_path):
+    first = smoke(tmp_path, "single")
+    first.collector.total_frames = 200
+    train(first)
+    steps_before = [s for s, _ in read_scalars(first.output_dir)["train/flights"]]
+    resumed = dataclasses.replace(first, resume=True)
+    resumed.collector = dataclasses.replace(first.collector, total_frames=400)
+    result = train(resumed)
+    assert result.counters.frames == 400
+    steps = [s for s, _ in read_scalars(first.output_dir)["train/flights"]]
+    assert steps[: len(steps_before)] == steps_before
+    assert steps == sorted(set(steps)), "no gap-filling duplicates: every logged step once, in order"
+    assert steps[-1] == 400
+
+
+def test_resume_rejects_another_model(tmp_path):
+    cfg = smoke(tmp_path, "single")
+    cfg.collector.total_frames = 200
+    train(cfg)
+    other = dataclasses.replace(cfg, resume=True, model=dataclasses.replace(cfg.model, name="continuous"))
+    with pytest.raises(CheckpointError, match="holds a 'single' agent, not 'continuous'"):
+        Trainer(other)
+
+
+@pytest.mark.parametrize("model", ["single", "continuous", "stm"])
+def test_refresh_states_matches_a_fresh_encoding(tmp_path, model):
+    torch.manual_seed(0)
+    cfg = smoke(tmp_path, model)
+    vae = ConvVAE()
+    env = make_env(cfg, vae, seed=0)
+    data = env.rollout(30, break_when_any_done=False)
+    env.close()
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(64), batch_size=4)
+    buffer.extend(data.select(*buffer_keys(model)))
+    with torch.no_grad():
+        for p in vae.encoder.parameters():
+            p.mul_(1.5)  # the encoder moved on: stored states are stale
+    env = make_env(cfg, vae, seed=0)
+    actions = iter(data[keys.ACTION])
+    fresh = env.rollout(30, policy=lambda td: td.set(keys.ACTION, next(actions)), break_when_any_done=False)
+    env.close()
+    assert torch.equal(fresh[keys.PIXELS], data[keys.PIXELS]), "the same flight, replayed"
+    assert not torch.allclose(buffer.storage._storage[keys.STATE][:30], fresh[keys.STATE], atol=1e-4)
+    refresh_states(buffer, vae.encoder, model)
+    stored = buffer.storage._storage
+    assert torch.allclose(stored[keys.STATE][:30], fresh[keys.STATE], atol=1e-4)
+    follows = ~fresh["next", "done"].reshape(-1)[:-1]
+    assert torch.allclose(stored["next", keys.STATE][:29][follows], fresh["next", keys.STATE][:29][follows], atol=1e-4)
+
+
+def run_recipe(*args, timeout=600):
+    return subprocess.run(
+        [sys.executable, "recipes/train.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+    )
+
+
+@pytest.mark.parametrize("model", ["single", "continuous", "stm", "mobilenet"])
+def test_train_recipe(tmp_path, model):
+    extra = ["optim.utd_ratio=0.02", "replay_buffer.batch_size=4"] if model == "mobilenet" else []
+    out = run_recipe(f"model={model}", "preset=smoke", f"output_dir={tmp_path}/{model}", *extra)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert f"{model}: 400 env frames" in out.stdout
+    assert "final evaluation (1 flights)" in out.stdout
+
+
+def test_train_recipe_rejects_bad_values(tmp_path):
+    out = run_recipe("model=resnet", f"output_dir={tmp_path}", timeout=120)
+    assert out.returncode != 0 and "resnet" in out.stderr
+    out = run_recipe("preset=smoke", "optim.actor_lr=0", f"output_dir={tmp_path}", timeout=120)
+    assert out.returncode == 2 and "optim.actor_lr must be a finite number > 0" in out.stderr

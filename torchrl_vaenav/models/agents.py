@@ -1,0 +1,126 @@
+"""Actor and critic networks of the four models (paper sections 3.2-3.4 and 4.5), as plain modules.
+
+Every network is a *front* that turns the model's state into 32 features, followed by fully
+connected layers:
+
+- actor: front -> 4 fully connected layers -> 2 pre-tanh values (the tanh is applied by TorchRL's
+  ``TanhModule`` in :func:`~torchrl_vaenav.models.factory.make_agent`);
+- critic: front(state) concatenated with the action -> 3 fully connected layers -> Q. TD3Loss makes
+  the twin copy (``num_qvalue_nets=2``).
+
+Fronts: ``single`` is the identity on the 32-d latent; ``continuous`` and ``stm`` run a one-layer
+LSTM (hidden 8) over the 4 stacked frames and flatten its 4 outputs to 32 (TorchRL's ``LSTM``, which
+runs under TD3Loss's ``vmap``, unlike ``torch.nn.LSTM``); ``mobilenet`` is torchvision's MobileNetV2,
+untrained, with ``k = 32`` outputs, on raw pixels. Actor and critic get separate fronts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+from torchrl.modules import LSTM
+
+FEATURES = 32  # what every front hands to the fully connected layers (paper: k = 32)
+ACTOR_HIDDEN = (256, 256, 128)  # 4 fully connected layers: in -> 256 -> 256 -> 128 -> 2
+CRITIC_HIDDEN = (256, 256)  # 3 fully connected layers: in + 2 -> 256 -> 256 -> 1
+
+
+def _mlp(sizes: Sequence[int]) -> nn.Sequential:
+    layers = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class IdentityFront(nn.Module):
+    """``state [..., 32]`` -> ``[..., 32]``."""
+
+    def __init__(self, features: int = FEATURES) -> None:
+        super().__init__()
+        self.features = features
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        if state.shape[-1] != self.features:
+            raise ValueError(f"state has {state.shape[-1]} features in its last dimension, expected {self.features}")
+        return state
+
+
+class LSTMFront(nn.Module):
+    """``state [..., frames, input_size]`` -> the LSTM's ``frames`` outputs flattened, ``[..., frames * hidden]``."""
+
+    def __init__(self, input_size: int, *, frames: int = 4, hidden: int = 8) -> None:
+        super().__init__()
+        self.input_size, self.frames, self.hidden = input_size, frames, hidden
+        self.lstm = LSTM(input_size, hidden, num_layers=1, batch_first=True)
+
+    @property
+    def features(self) -> int:
+        return self.frames * self.hidden
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        if tuple(state.shape[-2:]) != (self.frames, self.input_size):
+            raise ValueError(
+                f"state has shape {tuple(state.shape)}, expected [..., {self.frames}, {self.input_size}] "
+                "(stacked frames)"
+            )
+        batch = state.shape[:-2]
+        out, _ = self.lstm(state.reshape(-1, self.frames, self.input_size))
+        return out.reshape(*batch, self.features)
+
+
+class MobileNetFront(nn.Module):
+    """``pixels [..., 3, H, W]`` uint8 -> MobileNetV2 (untrained) -> ``[..., k]``."""
+
+    def __init__(self, k: int = FEATURES) -> None:
+        super().__init__()
+        from torchvision.models import mobilenet_v2
+
+        self.features = k
+        self.net = mobilenet_v2(weights=None, num_classes=k)
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        batch = pixels.shape[:-3]
+        x = pixels.reshape(-1, *pixels.shape[-3:])
+        x = x.float().div(127.5).sub(1.0) if x.dtype == torch.uint8 else x * 2.0 - 1.0
+        return self.net(x).reshape(*batch, self.features)
+
+
+class Actor(nn.Module):
+    """``state`` -> 2 pre-tanh action values."""
+
+    def __init__(self, front: nn.Module, hidden: Sequence[int] = ACTOR_HIDDEN) -> None:
+        super().__init__()
+        self.front = front
+        self.mlp = _mlp([front.features, *hidden, 2])
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.front(state))
+
+
+class Critic(nn.Module):
+    """``(state, action)`` -> Q ``[..., 1]``."""
+
+    def __init__(self, front: nn.Module, hidden: Sequence[int] = CRITIC_HIDDEN) -> None:
+        super().__init__()
+        self.front = front
+        self.mlp = _mlp([front.features + 2, *hidden, 1])
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.mlp(torch.cat([self.front(state), action], dim=-1))
+
+
+def make_front(model: str, *, latent_dim: int = 32, imu_dim: int = 10, frames: int = 4) -> nn.Module:
+    """A fresh front for ``model`` (call twice for separate actor and critic copies)."""
+    if model == "single":
+        return IdentityFront(latent_dim)
+    if model == "continuous":
+        return LSTMFront(latent_dim, frames=frames)
+    if model == "stm":
+        return LSTMFront(latent_dim + imu_dim, frames=frames)
+    if model == "mobilenet":
+        return MobileNetFront()
+    raise ValueError(f"unknown model {model!r}; accepted: ['single', 'continuous', 'stm', 'mobilenet']")

@@ -1,0 +1,81 @@
+"""Run logging: TorchRL's wandb logger (offline by default) and its CSV logger, side by side."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+from torchrl.record.loggers import CSVLogger
+
+SCALARS = "csv/scalars"
+
+
+class RunLogger:
+    """Logs scalars to ``<out>/csv/scalars/<name>.csv`` and, unless ``logger.backend == "csv"``, to a
+    wandb run in ``<out>/wandb`` (``mode="offline"`` writes a run that ``wandb sync`` can upload later).
+
+    The whole configuration is written to ``<out>/config.json`` and logged as the wandb run's config.
+    On resume, CSV rows logged after the checkpoint's frame count are dropped first, so curves continue
+    without duplicates; the wandb run is resumed under the same id.
+    """
+
+    def __init__(self, out: Path, cfg, *, resume_step: int | None = None) -> None:
+        self.out = Path(out)
+        config = cfg.to_dict()
+        (self.out / "config.json").write_text(json.dumps(config, indent=2))
+        if resume_step is not None:
+            _truncate_csv(self.out / SCALARS, resume_step)
+        self.csv = CSVLogger(exp_name="csv", log_dir=str(self.out))
+        self.wandb = None
+        if cfg.logger.backend == "wandb" and cfg.logger.mode != "disabled":
+            from torchrl.record.loggers.wandb import WandbLogger
+
+            os.environ.setdefault("WANDB_SILENT", "true")
+            run_id = f"{cfg.model.name}-s{cfg.seed}-{abs(hash(str(self.out.resolve()))) % 10**8:08d}"
+            self.wandb = WandbLogger(
+                exp_name=f"{cfg.env.layout}__{cfg.model.name}__{cfg.seed}",
+                offline=cfg.logger.mode == "offline",
+                save_dir=str(self.out),
+                id=run_id,
+                project=cfg.logger.project,
+                group=cfg.logger.group,
+                config=config,
+                resume="allow",
+                log_env_packages=False,
+            )
+
+    def log(self, name: str, value: float, step: int) -> None:
+        self.csv.log_scalar(name, float(value), step=step)
+        if self.wandb is not None:
+            self.wandb.log_scalar(name, float(value), step=step)
+
+    def close(self) -> None:
+        for f in self.csv.experiment.files.values():
+            f.close()
+        self.csv.experiment.files.clear()
+        if self.wandb is not None:
+            self.wandb.experiment.finish()
+            self.wandb = None
+
+
+def _truncate_csv(folder: Path, step: int) -> None:
+    for path in folder.glob("**/*.csv"):
+        with open(path, newline="") as f:
+            rows = [r for r in csv.reader(f) if r and int(float(r[0])) <= step]
+        tmp = path.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="") as f:
+            csv.writer(f).writerows(rows)
+        os.replace(tmp, path)
+
+
+def read_scalars(out: Path) -> dict[str, list[tuple[int, float]]]:
+    """Every logged scalar of a run: ``{"train/loss_qvalue": [(step, value), ...], ...}``."""
+    folder = Path(out) / SCALARS
+    result = {}
+    for path in sorted(folder.glob("**/*.csv")):
+        name = str(path.relative_to(folder).with_suffix(""))
+        with open(path, newline="") as f:
+            result[name] = [(int(float(s)), float(v)) for s, v in csv.reader(f)]
+    return result

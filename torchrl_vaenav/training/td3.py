@@ -1,0 +1,442 @@
+"""One training function for the four models: TorchRL collector, replay buffer, TD3Loss, and the VAE
+trained beside it from the same buffer.
+
+Data path per batch: ``Collector`` -> the batch, minus what no loss needs, into a
+``TensorDictReplayBuffer`` (pixels and depth once per transition, depth as float16) -> ``utd_ratio``
+TD3 updates per frame (critic every update, actor and target networks every second) and one VAE
+update per ``vae.update_every`` frames, each from its own buffer sample and with its own optimiser.
+The env's ``VAEEncode`` holds the encoder being trained.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import Compose, InitTracker, RewardSum, TransformedEnv
+from torchrl.envs.utils import ExplorationType
+from torchrl.objectives import SoftUpdate, TD3Loss
+from tqdm.auto import tqdm
+
+from torchrl_vaenav import keys
+from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from torchrl_vaenav.config import TrainConfig, validate
+from torchrl_vaenav.envs import CorridorEnv
+from torchrl_vaenav.evaluation import fly_policy, summarise
+from torchrl_vaenav.models import ConvVAE, make_agent, make_exploration, model_spec
+from torchrl_vaenav.objectives import VAELoss
+from torchrl_vaenav.training.logging import RunLogger
+from torchrl_vaenav.training.states import IS_INIT, refresh_states
+from torchrl_vaenav.transforms import make_transforms
+
+CHECKPOINT_KIND = "td3-agent"
+POLICY_DELAY = 2  # critic updates per actor (and target) update, as in TD3
+EPISODE_REWARD = "episode_reward"
+
+
+def make_env(cfg: TrainConfig, vae: ConvVAE | None, *, seed: int, layout: str | None = None) -> TransformedEnv:
+    """``CorridorEnv`` with the model's state construction, ``InitTracker`` and ``RewardSum``."""
+    base = CorridorEnv(
+        seed=seed,
+        layout=cfg.env.layout if layout is None else layout,
+        control_hz=cfg.env.control_hz,
+        imu_noise=cfg.env.imu_noise,
+        start_jitter=cfg.env.start_jitter,
+        max_steps=cfg.env.max_steps,
+    )
+    stack = make_transforms(cfg.model.name, vae, frames=cfg.model.frames)
+    return TransformedEnv(base, Compose(*stack, InitTracker(), RewardSum()))
+
+
+def buffer_keys(model: str) -> list:
+    """What the buffer keeps: pixels and depth once, the losses' inputs, episode starts."""
+    spec = model_spec(model)
+    common = [
+        keys.PIXELS,
+        keys.DEPTH,
+        keys.IMU,
+        keys.ACTION,
+        IS_INIT,
+        ("next", "reward"),
+        ("next", "done"),
+        ("next", "terminated"),
+    ]
+    if spec.uses_vae:
+        return [*common, keys.STATE, ("next", keys.STATE)]
+    return [*common, ("next", keys.PIXELS)]
+
+
+@dataclass
+class Counters:
+    frames: int = 0
+    td3_updates: int = 0
+    vae_updates: int = 0
+    flights: int = 0
+    vae_warm: bool = False
+    best_eval: float = -math.inf
+    train_seconds: float = 0.0
+
+
+@dataclass
+class Timing:
+    collect: float = 0.0
+    td3: float = 0.0
+    vae: float = 0.0
+    refresh: float = 0.0
+    eval: float = 0.0
+    checkpoint: float = 0.0
+
+
+@dataclass
+class TrainResult:
+    output_dir: Path
+    counters: Counters
+    timing: Timing
+    last_eval: dict | None
+    best_eval: dict | None
+    history: dict = field(default_factory=dict)
+    interrupted: bool = False
+
+
+class Trainer:
+    """Builds everything from a :class:`~torchrl_vaenav.config.TrainConfig` and runs the loop."""
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        self.cfg = validate(cfg)
+        self.spec = model_spec(cfg.model.name)
+        self.out = Path(cfg.output_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        torch.manual_seed(cfg.seed)  # the env's simulator has its own generator, seeded below
+        self.vae = ConvVAE() if self.spec.uses_vae else None
+        self.env = make_env(cfg, self.vae, seed=cfg.seed)
+        self.actor, self.qvalue = make_agent(cfg.model.name, self.env.action_spec, frames=cfg.model.frames)
+        with torch.no_grad():
+            self.actor(self.env.reset())  # materialise shapes
+        self.explore = make_exploration(
+            self.actor, self.env.action_spec, kind=cfg.collector.exploration, scale=cfg.collector.exploration_scale
+        )
+        o = cfg.optim
+        self.loss = TD3Loss(
+            self.actor,
+            self.qvalue,
+            action_spec=self.env.action_spec,
+            num_qvalue_nets=2,
+            policy_noise=o.policy_noise,
+            noise_clip=o.noise_clip,
+            loss_function="l2",
+        )
+        self.loss.make_value_estimator(gamma=o.gamma)
+        self.target = SoftUpdate(self.loss, tau=o.tau)
+        self.actor_opt = torch.optim.Adam(self.loss.actor_network_params.values(True, True), lr=o.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.loss.qvalue_network_params.values(True, True), lr=o.critic_lr)
+        if self.vae is not None:
+            self.vae_loss = VAELoss(self.vae, beta=cfg.vae.beta, far=self.env.base_env.config.far)
+            self.vae_opt = torch.optim.Adam(self.vae.parameters(), lr=cfg.vae.lr)
+        self.buffer = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(cfg.replay_buffer.capacity), batch_size=cfg.replay_buffer.batch_size
+        )
+        self.keep = buffer_keys(cfg.model.name)
+        self.counters, self.timing = Counters(), Timing()
+        self.rewards20: deque = deque(maxlen=20)
+        self.distances20: deque = deque(maxlen=20)
+        self.history: dict[str, list] = {"flight_reward": [], "flight_distance": [], "eval": []}
+        self.last_eval = self.best_eval = None
+        self.eval_env = None
+        if cfg.resume:
+            self._resume()
+        self.logger = RunLogger(self.out, cfg, resume_step=self.counters.frames if cfg.resume else None)
+
+    # ------------------------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        payload = {
+            "model": self.cfg.model.name,
+            "config": self.cfg.to_dict(),
+            "loss": self.loss.state_dict(),
+            "actor": self.actor.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "counters": dict(vars(self.counters)),
+            "history": {
+                "flight_reward": list(self.history["flight_reward"]),
+                "flight_distance": list(self.history["flight_distance"]),
+                "eval": [json.dumps(e) for e in self.history["eval"]],
+            },
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "env": json.dumps(self.env.base_env.sim._rng.bit_generator.state),
+            },
+        }
+        if self.vae is not None:
+            payload["vae"] = self.vae.state_dict()
+            payload["vae_hparams"] = self.vae.hparams
+            payload["vae_opt"] = self.vae_opt.state_dict()
+        return payload
+
+    def save(self, name: str = "latest.pt") -> Path:
+        t0 = time.perf_counter()
+        path = save_checkpoint(self.out / name, self.state_dict(), kind=CHECKPOINT_KIND)
+        self.timing.checkpoint += time.perf_counter() - t0
+        return path
+
+    def _resume(self) -> None:
+        path = self.out / "latest.pt"
+        data = load_checkpoint(path, kind=CHECKPOINT_KIND)
+        if data.get("model") != self.cfg.model.name:
+            raise CheckpointError(f"{path} holds a {data.get('model')!r} agent, not {self.cfg.model.name!r}")
+        try:
+            self.loss.load_state_dict(data["loss"])
+            self.actor.load_state_dict(data["actor"])
+            self.actor_opt.load_state_dict(data["actor_opt"])
+            self.critic_opt.load_state_dict(data["critic_opt"])
+            if self.vae is not None:
+                self.vae.load_state_dict(data["vae"])
+                self.vae_opt.load_state_dict(data["vae_opt"])
+        except (KeyError, RuntimeError, ValueError) as err:
+            raise CheckpointError(f"{path} does not match this configuration: {err}") from None
+        self.counters = Counters(**data["counters"])
+        self.history = {
+            "flight_reward": list(data["history"]["flight_reward"]),
+            "flight_distance": list(data["history"]["flight_distance"]),
+            "eval": [json.loads(e) for e in data["history"]["eval"]],
+        }
+        self.rewards20.extend(self.history["flight_reward"][-20:])
+        self.distances20.extend(self.history["flight_distance"][-20:])
+        torch.set_rng_state(data["rng"]["torch"])
+        self.env.base_env.sim._rng.bit_generator.state = json.loads(data["rng"]["env"])
+        self.last_eval = self.history["eval"][-1] if self.history["eval"] else None
+
+    # ------------------------------------------------------------------------------------ updates
+    def _vae_update(self) -> dict:
+        sample = self.buffer.sample(self.cfg.vae.batch_size).select(keys.PIXELS, keys.DEPTH)
+        out = self.vae_loss(sample)
+        self.vae_opt.zero_grad()
+        out["loss"].backward()
+        self.vae_opt.step()
+        self.counters.vae_updates += 1
+        return {k: v.item() for k, v in out.items()}
+
+    def _td3_update(self) -> dict:
+        sample = self.buffer.sample()
+        q_loss, _ = self.loss.value_loss(sample)
+        self.critic_opt.zero_grad()
+        q_loss.backward()
+        self.critic_opt.step()
+        out = {"loss_qvalue": q_loss.item()}
+        self.counters.td3_updates += 1
+        if self.counters.td3_updates % POLICY_DELAY == 0:
+            a_loss, _ = self.loss.actor_loss(sample)
+            self.actor_opt.zero_grad()
+            a_loss.backward()
+            self.actor_opt.step()
+            self.target.step()
+            out["loss_actor"] = a_loss.item()
+        return out
+
+    def _vae_trainable(self) -> bool:
+        frozen_at = self.cfg.vae.freeze_after
+        return self.vae is not None and (frozen_at is None or self.counters.vae_updates < frozen_at)
+
+    def _refresh(self) -> None:
+        t0 = time.perf_counter()
+        refresh_states(self.buffer, self.vae.encoder, self.cfg.model.name, frames=self.cfg.model.frames)
+        self.timing.refresh += time.perf_counter() - t0
+
+    # ------------------------------------------------------------------------------------ eval
+    def evaluate(self, flights: int) -> dict:
+        t0 = time.perf_counter()
+        if self.eval_env is None:
+            self.eval_env = make_env(self.cfg, self.vae, seed=self.cfg.eval.seed)
+        seeds = range(self.cfg.eval.seed, self.cfg.eval.seed + flights)
+        records = fly_policy(self.eval_env, self.actor, seeds, progress=False)
+        summary = summarise(records, len(records[0].layout))
+        self.timing.eval += time.perf_counter() - t0
+        return summary
+
+    # ------------------------------------------------------------------------------------ loop
+    def _episodes(self, data) -> None:
+        done = data["next", "done"].reshape(-1)
+        for reward, distance in zip(
+            data["next", EPISODE_REWARD].reshape(-1)[done].tolist(),
+            data["next", keys.DISTANCE].reshape(-1)[done].tolist(),
+            strict=True,
+        ):
+            self.counters.flights += 1
+            self.rewards20.append(reward)
+            self.distances20.append(distance)
+            self.history["flight_reward"].append(reward)
+            self.history["flight_distance"].append(distance)
+            if self.counters.flights % 20 == 0:
+                self.logger.log(
+                    "train/average_reward_of_20_flights", float(np.mean(self.rewards20)), self.counters.frames
+                )
+            self.logger.log(
+                "train/average_distance_last_20_flights", float(np.mean(self.distances20)), self.counters.frames
+            )
+
+    def run(self) -> TrainResult:
+        cfg, c = self.cfg, self.counters
+        remaining = cfg.collector.total_frames - c.frames
+        if remaining <= 0:
+            return self._finish(interrupted=False)
+        fpb = cfg.collector.frames_per_batch
+        init_random = cfg.collector.init_random_frames if c.frames == 0 else 0
+        collector = Collector(
+            self.env,
+            self.explore,
+            frames_per_batch=fpb,
+            total_frames=remaining,
+            init_random_frames=init_random,
+            exploration_type=ExplorationType.RANDOM,
+            auto_register_policy_transforms=False,
+        )
+        # updates start once the buffer holds the random initial frames (or, after a resume, as many
+        # frames collected by the current policy)
+        start_after = max(cfg.collector.init_random_frames, cfg.replay_buffer.batch_size, cfg.vae.batch_size)
+        vae_credit, td3_credit = 0.0, 0.0
+        next_eval = (c.frames // cfg.eval.every_frames + 1) * cfg.eval.every_frames
+        next_ckpt = (c.frames // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+        next_refresh = None
+        if cfg.vae.refresh_every is not None:
+            next_refresh = (c.frames // cfg.vae.refresh_every + 1) * cfg.vae.refresh_every
+        bar = tqdm(
+            total=cfg.collector.total_frames,
+            initial=c.frames,
+            desc=f"{cfg.model.name} TD3",
+            unit="frame",
+            disable=not cfg.progress,
+            dynamic_ncols=True,
+        )
+        interrupted = False
+        t_loop = time.perf_counter()
+        t_collect = time.perf_counter()
+        losses: dict = {}
+        try:
+            for data in collector:
+                self.timing.collect += time.perf_counter() - t_collect
+                data = data.reshape(-1)
+                c.frames += data.numel()
+                bar.update(data.numel())
+                store = data.select(*self.keep)
+                store[keys.DEPTH] = store[keys.DEPTH].half()
+                self.buffer.extend(store)
+                self._episodes(data)
+                if len(self.buffer) >= start_after:
+                    if self.vae is not None and not c.vae_warm:
+                        t0 = time.perf_counter()
+                        for _ in range(cfg.vae.warmup_updates):
+                            losses.update(self._vae_update())
+                        self.timing.vae += time.perf_counter() - t0
+                        if cfg.vae.warmup_updates:
+                            self._refresh()
+                        c.vae_warm = True
+                    if self._vae_trainable():
+                        t0 = time.perf_counter()
+                        vae_credit += data.numel() / cfg.vae.update_every
+                        while vae_credit >= 1:
+                            losses.update(self._vae_update())
+                            vae_credit -= 1
+                        self.timing.vae += time.perf_counter() - t0
+                        if not self._vae_trainable():  # just frozen: make the whole buffer consistent
+                            self._refresh()
+                    t0 = time.perf_counter()
+                    td3_credit += data.numel() * cfg.optim.utd_ratio
+                    while td3_credit >= 1:
+                        losses.update(self._td3_update())
+                        td3_credit -= 1
+                    self.timing.td3 += time.perf_counter() - t0
+                    collector.update_policy_weights_()
+                if next_refresh is not None and c.frames >= next_refresh and self._vae_trainable():
+                    self._refresh()
+                    next_refresh += cfg.vae.refresh_every
+                self._log_step(losses, t_loop)
+                if c.frames >= next_eval:
+                    self._eval_and_keep_best(cfg.eval.flights)
+                    next_eval += cfg.eval.every_frames
+                if c.frames >= next_ckpt:
+                    self.save()
+                    next_ckpt += cfg.checkpoint_every
+                bar.set_postfix(
+                    flights=c.flights,
+                    dist20=f"{np.mean(self.distances20):.1f}" if self.distances20 else "-",
+                    rew20=f"{np.mean(self.rewards20):.1f}" if self.rewards20 else "-",
+                    eval_R=f"{self.last_eval['average_avoidance_rate']:.2f}" if self.last_eval else "-",
+                )
+                t_collect = time.perf_counter()
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            c.train_seconds += time.perf_counter() - t_loop
+            bar.close()
+            collector.shutdown()
+        self.save()
+        return self._finish(interrupted=interrupted)
+
+    def _log_step(self, losses: dict, t_loop: float) -> None:
+        c = self.counters
+        elapsed = max(time.perf_counter() - t_loop, 1e-9)
+        for k, v in losses.items():
+            self.logger.log(f"train/{k}", v, c.frames)
+        self.logger.log("train/flights", c.flights, c.frames)
+        self.logger.log("perf/env_frames_per_s", c.frames / (c.train_seconds + elapsed), c.frames)
+        self.logger.log("perf/td3_updates_per_s", c.td3_updates / max(self.timing.td3, 1e-9), c.frames)
+        if self.vae is not None:
+            self.logger.log("perf/vae_updates_per_s", c.vae_updates / max(self.timing.vae, 1e-9), c.frames)
+
+    def _eval_and_keep_best(self, flights: int) -> dict:
+        summary = self.evaluate(flights)
+        summary["frames"] = self.counters.frames
+        self.last_eval = summary
+        self.history["eval"].append(summary)
+        for k in ("average_avoidance_rate", "average_distance_m", "success_rate", "side_collisions"):
+            self.logger.log(f"eval/{k}", summary[k], self.counters.frames)
+        score = summary["average_avoidance_rate"] + 1e-3 * summary["average_distance_m"]
+        if score > self.counters.best_eval:
+            self.counters.best_eval = score
+            self.best_eval = summary
+            self.save("best.pt")
+        return summary
+
+    def _finish(self, *, interrupted: bool) -> TrainResult:
+        (self.out / "summary.json").write_text(
+            json.dumps(
+                {
+                    "counters": vars(self.counters),
+                    "timing": vars(self.timing),
+                    "last_eval": self.last_eval,
+                    "interrupted": interrupted,
+                },
+                indent=2,
+                default=str,
+            )
+        )
+        self.logger.close()
+        return TrainResult(
+            self.out, self.counters, self.timing, self.last_eval, self.best_eval, self.history, interrupted
+        )
+
+    def close(self) -> None:
+        for env in (self.env, self.eval_env):
+            if env is not None and not env.is_closed:
+                env.close()
+
+
+def train(cfg: TrainConfig) -> TrainResult:
+    """Train ``cfg.model.name`` with TD3 (and its VAE); checkpoints and logs go to ``cfg.output_dir``."""
+    trainer = Trainer(cfg)
+    try:
+        result = trainer.run()
+        if cfg.eval.final_flights and not result.interrupted:
+            final = trainer.evaluate(cfg.eval.final_flights)
+            (Path(cfg.output_dir) / "final_eval.json").write_text(json.dumps(final, indent=2))
+            result.last_eval = final
+    finally:
+        trainer.close()
+    return result
