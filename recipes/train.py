@@ -49,7 +49,7 @@ def main(cfg: DictConfig) -> None:
         f"time: collect {t.collect:.0f} s, TD3 {t.td3:.0f} s, VAE {t.vae:.0f} s, refresh {t.refresh:.0f} s, "
         f"eval {t.eval:.0f} s, checkpoints {t.checkpoint:.0f} s"
     )
-    if result.last_eval is not None:
+    if result.last_eval is not None and not result.interrupted:
         print(flight_summary_line(result.last_eval, title=f"final evaluation ({result.last_eval['flights']} flights)"))
     print(f"run directory: {Path(config.output_dir).resolve()}")
     (Path(config.output_dir) / "result.json").write_text(

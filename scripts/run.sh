@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The main job. Until training lands it flies the scripted reference policy through the train and
-# rearranged layouts and prints the flight tables. Extra arguments go to the recipe.
+# The main job: train the default stm model (TD3 + VAE) on the train layout and evaluate it on 100
+# test flights. Extra arguments are Hydra overrides, e.g. `bash scripts/run.sh preset=quick`.
 source "$(dirname "${BASH_SOURCE[0]}")/_venv.sh"
-python recipes/fly_reference.py "$@"
+python recipes/train.py "$@"

@@ -62,7 +62,7 @@ def test_training_updates_the_env_encoder_and_logs(tmp_path):
     assert result.counters.frames == 300 and result.counters.vae_updates > 2 and result.counters.td3_updates > 0
     assert any(not torch.equal(before[k], v) for k, v in encoder.state_dict().items()), "VAE updates reach the env"
     scalars = read_scalars(cfg.output_dir)
-    assert {"train/loss_qvalue", "train/loss_reconstruction", "eval/average_avoidance_rate"} <= set(scalars)
+    assert {"train/loss_qvalue", "train/vae_loss_reconstruction", "eval/average_avoidance_rate"} <= set(scalars)
     assert (Path(cfg.output_dir) / "latest.pt").exists() and (Path(cfg.output_dir) / "best.pt").exists()
 
 
@@ -136,3 +136,39 @@ def test_train_recipe_rejects_bad_values(tmp_path):
     assert out.returncode != 0 and "resnet" in out.stderr
     out = run_recipe("preset=smoke", "optim.actor_lr=0", f"output_dir={tmp_path}", timeout=120)
     assert out.returncode == 2 and "optim.actor_lr must be a finite number > 0" in out.stderr
+
+
+def test_ctrl_c_saves_a_checkpoint_and_exits_cleanly(tmp_path):
+    import signal
+    import time
+
+    from torchrl_vaenav.checkpoint import load_checkpoint
+    from torchrl_vaenav.training.td3 import CHECKPOINT_KIND
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "recipes/train.py",
+            "model=single",
+            "preset=smoke",
+            "collector.total_frames=100000",
+            "checkpoint_every=100000",
+            f"output_dir={out}",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 120
+    while not (out / "csv" / "scalars" / "train" / "flights.csv").exists():
+        assert time.time() < deadline and proc.poll() is None, "training never started"
+        time.sleep(0.5)
+    time.sleep(2)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr[-2000:]
+    assert "interrupted: checkpoint saved" in stdout
+    data = load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)
+    assert 0 < data["counters"]["frames"] < 100000

@@ -17,6 +17,11 @@ def main(argv: list[str] | None = None) -> None:
     env.add_argument("--workers", type=int, default=2, help="ParallelEnv workers")
     vae = sub.add_parser("vae", help="VAE encode and update times")
     vae.add_argument("--repeats", type=int, default=7, help="timed repeats per figure (the median is printed)")
+    tr = sub.add_parser("train", help="where the training time goes, for one model")
+    tr.add_argument("--model", default="stm", help="single, continuous, stm or mobilenet")
+    tr.add_argument("--frames", type=int, default=1000, help="frames collected after the random ones, with updates")
+    tr.add_argument("--init", type=int, default=500, help="random initial frames (no updates)")
+    tr.add_argument("--utd-ratio", type=float, default=1.0, help="TD3 updates per frame")
     args = parser.parse_args(argv)
     if args.what == "env":
         from torchrl_vaenav.bench.env import run
@@ -31,6 +36,12 @@ def main(argv: list[str] | None = None) -> None:
         if args.repeats < 1:
             parser.error(f"--repeats must be at least 1, got {args.repeats}")
         result = run(repeats=args.repeats)
+    elif args.what == "train":
+        from torchrl_vaenav.bench.train import run
+
+        if args.frames < 1 or args.init < 128 or args.utd_ratio <= 0:
+            parser.error("--frames must be >= 1, --init >= 128 (one TD3 batch) and --utd-ratio > 0")
+        result = run(model=args.model, frames=args.frames, init=args.init, utd_ratio=args.utd_ratio)
     result = {"benchmark": args.what, "date": time.strftime("%Y-%m-%d"), "python": platform.python_version(), **result}
     print(json.dumps(result, indent=2))
 

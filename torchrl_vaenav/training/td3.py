@@ -140,9 +140,8 @@ class Trainer:
         if self.vae is not None:
             self.vae_loss = VAELoss(self.vae, beta=cfg.vae.beta, far=self.env.base_env.config.far)
             self.vae_opt = torch.optim.Adam(self.vae.parameters(), lr=cfg.vae.lr)
-        self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(cfg.replay_buffer.capacity), batch_size=cfg.replay_buffer.batch_size
-        )
+        # no default batch size: TD3 and the VAE sample their own batch sizes from the same buffer
+        self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.replay_buffer.capacity))
         self.keep = buffer_keys(cfg.model.name)
         self.counters, self.timing = Counters(), Timing()
         self.rewards20: deque = deque(maxlen=20)
@@ -221,10 +220,10 @@ class Trainer:
         out["loss"].backward()
         self.vae_opt.step()
         self.counters.vae_updates += 1
-        return {k: v.item() for k, v in out.items()}
+        return {f"vae_{k}": v.item() for k, v in out.items()}
 
     def _td3_update(self) -> dict:
-        sample = self.buffer.sample()
+        sample = self.buffer.sample(self.cfg.replay_buffer.batch_size)
         q_loss, _ = self.loss.value_loss(sample)
         self.critic_opt.zero_grad()
         q_loss.backward()

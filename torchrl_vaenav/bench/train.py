@@ -1,0 +1,76 @@
+"""Where the training time goes, per model: a short real training run with the default settings.
+
+Runs :class:`~torchrl_vaenav.training.Trainer` for ``frames`` env frames after ``init`` random frames
+(no evaluation, CSV logging) and reports env frames/s, TD3 and VAE updates/s and the seconds spent
+collecting (render + VAE encode + policy), in TD3 updates, in VAE updates. A separate loop over the same
+env splits collection into its render and encode parts.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+
+import torch
+
+from torchrl_vaenav import keys
+from torchrl_vaenav.config import TrainConfig
+from torchrl_vaenav.training import Trainer, make_env
+
+
+def _collection_split(cfg: TrainConfig, vae, steps: int = 200) -> dict:
+    env = make_env(cfg, vae, seed=0)
+    base = env.base_env
+    td = env.reset()
+    render = encode = 0.0
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        base.sim._camera.render(base.sim.position)
+        render += time.perf_counter() - t0
+        if vae is not None:
+            t0 = time.perf_counter()
+            vae.encode(td[keys.PIXELS])
+            encode += time.perf_counter() - t0
+    env.close()
+    return {
+        "render_ms_per_frame": round(1e3 * render / steps, 2),
+        "encode_ms_per_frame": round(1e3 * encode / steps, 2),
+    }
+
+
+def run(*, model: str, frames: int, init: int, utd_ratio: float) -> dict:
+    with tempfile.TemporaryDirectory() as out:
+        cfg = TrainConfig()
+        cfg.model.name = model
+        cfg.output_dir = out
+        cfg.collector.init_random_frames = init
+        cfg.collector.total_frames = init + frames
+        cfg.optim.utd_ratio = utd_ratio
+        cfg.vae.warmup_updates = 0
+        cfg.eval.every_frames = 10**9
+        cfg.eval.final_flights = 0
+        cfg.checkpoint_every = 10**9
+        cfg.logger.backend = "csv"
+        cfg.progress = False
+        trainer = Trainer(cfg)
+        trainer.run()
+        c, t = trainer.counters, trainer.timing
+        split = _collection_split(cfg, trainer.vae)
+        trainer.close()
+    loop = t.collect + t.td3 + t.vae + t.refresh
+    return {
+        "model": model,
+        "torch_threads": torch.get_num_threads(),
+        "frames": c.frames,
+        "td3_updates": c.td3_updates,
+        "vae_updates": c.vae_updates,
+        "utd_ratio": utd_ratio,
+        "env_frames_per_s": round(c.frames / c.train_seconds, 1),
+        "td3_updates_per_s": round(c.td3_updates / t.td3, 1) if t.td3 else None,
+        "vae_updates_per_s": round(c.vae_updates / t.vae, 2) if t.vae else None,
+        "seconds": {"collect": round(t.collect, 1), "td3": round(t.td3, 1), "vae": round(t.vae, 1)},
+        "share_of_loop": {k: round(v / loop, 3) for k, v in (("collect", t.collect), ("td3", t.td3), ("vae", t.vae))},
+        "ms_per_td3_update": round(1e3 * t.td3 / c.td3_updates, 1) if c.td3_updates else None,
+        "ms_per_vae_update": round(1e3 * t.vae / c.vae_updates, 1) if c.vae_updates else None,
+        **split,
+    }
