@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import platform
 import time
 
@@ -23,6 +24,7 @@ def main(argv: list[str] | None = None) -> None:
     tr.add_argument("--init", type=int, default=500, help="random initial frames (no updates)")
     tr.add_argument("--utd-ratio", type=float, default=1.0, help="TD3 updates per frame")
     args = parser.parse_args(argv)
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # keep stdout pure JSON
     if args.what == "env":
         from torchrl_vaenav.bench.env import run
 

@@ -42,11 +42,17 @@ POLICY_DELAY = 2  # critic updates per actor (and target) update, as in TD3
 EPISODE_REWARD = "episode_reward"
 
 
-def make_env(cfg: TrainConfig, vae: ConvVAE | None, *, seed: int, layout: str | None = None) -> TransformedEnv:
-    """``CorridorEnv`` with the model's state construction, ``InitTracker`` and ``RewardSum``."""
+def make_env(
+    cfg: TrainConfig, vae: ConvVAE | None, *, seed: int, layout=None, layout_seed: int | None = None
+) -> TransformedEnv:
+    """``CorridorEnv`` with the model's state construction, ``InitTracker`` and ``RewardSum``.
+
+    ``layout`` (and ``layout_seed`` for ``"random"``) override the configuration's layout.
+    """
     base = CorridorEnv(
         seed=seed,
         layout=cfg.env.layout if layout is None else layout,
+        layout_seed=layout_seed,
         control_hz=cfg.env.control_hz,
         imu_noise=cfg.env.imu_noise,
         start_jitter=cfg.env.start_jitter,

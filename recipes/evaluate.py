@@ -1,0 +1,70 @@
+"""Fly trained checkpoints (and the scripted reference policy) on a layout; write the paper's tables.
+
+    python recipes/evaluate.py runs/train__stm__0/best.pt runs/train__single__0/best.pt --reference \
+        --layout rearranged --flights 100 --out results/eval
+
+Writes ``<out>/<layout>.md`` and ``<out>/<layout>.csv``: per obstacle, times avoided and avoidance rate;
+then average distance, average avoidance rate (Equation 2) and side collisions (Table 10), policies side by
+side. Layouts: train, rearranged, random (with --layout-seed), or an explicit order such as 7-5-8.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from torchrl_vaenav.checkpoint import CheckpointError
+from torchrl_vaenav.evaluation import fly_policy, fly_reference
+from torchrl_vaenav.evaluation.compare import comparison_markdown, write_comparison_csv
+from torchrl_vaenav.sim.layouts import parse_order
+from torchrl_vaenav.training import load_agent
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("checkpoints", nargs="*", type=Path, help="training checkpoints (latest.pt or best.pt)")
+    parser.add_argument("--reference", action="store_true", help="add the scripted reference policy as a row")
+    parser.add_argument("--layout", default="train", help="train, rearranged, random or ids like 7-5-8")
+    parser.add_argument("--layout-seed", type=int, default=None, help="for --layout random: the corridor's seed")
+    parser.add_argument("--flights", type=int, default=100, help="test flights per policy")
+    parser.add_argument("--seed", type=int, default=20_000, help="seed of the first flight's start jitter")
+    parser.add_argument("--out", type=Path, default=Path("results/eval"))
+    args = parser.parse_args(argv)
+    if args.flights < 1:
+        parser.error(f"--flights must be at least 1, got {args.flights}")
+    if not args.checkpoints and not args.reference:
+        parser.error("give at least one checkpoint or --reference")
+    try:
+        layout = parse_order(args.layout)
+    except ValueError as err:
+        parser.error(str(err))
+    if layout == "random" and args.layout_seed is None:
+        parser.error("--layout random needs --layout-seed (a fixed held-out corridor)")
+    layout = args.layout if isinstance(layout, str) else list(layout)
+    seeds = range(args.seed, args.seed + args.flights)
+    results = {}
+    if args.reference:
+        results["reference (scripted)"] = fly_reference(layout, seeds, layout_seed=args.layout_seed)
+    for path in args.checkpoints:
+        try:
+            agent = load_agent(path)
+        except CheckpointError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        env = agent.make_env(seed=args.seed, layout=layout, layout_seed=args.layout_seed)
+        name = f"{agent.config.model.name} ({path.parent.name}/{path.name}, {agent.frames} frames)"
+        results[name] = fly_policy(env, agent.actor, seeds, desc=name)
+        env.close()
+    args.out.mkdir(parents=True, exist_ok=True)
+    stem = args.layout if args.layout_seed is None else f"{args.layout}-{args.layout_seed}"
+    table = comparison_markdown(results, title=f"{stem} layout")
+    (args.out / f"{stem}.md").write_text(table)
+    write_comparison_csv(results, args.out / f"{stem}.csv")
+    print(table)
+    print(f"wrote {args.out / stem}.md and .csv")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

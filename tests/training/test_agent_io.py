@@ -1,0 +1,38 @@
+import pytest
+import torch
+from test_td3 import smoke
+
+from torchrl_vaenav import keys
+from torchrl_vaenav.checkpoint import CheckpointError, save_checkpoint
+from torchrl_vaenav.evaluation import fly_policy
+from torchrl_vaenav.training import Trainer, load_agent
+from torchrl_vaenav.training.td3 import CHECKPOINT_KIND
+
+
+def test_load_agent_reproduces_the_trained_actor(tmp_path):
+    cfg = smoke(tmp_path, "continuous")
+    cfg.collector.total_frames = 200
+    trainer = Trainer(cfg)
+    trainer.run()
+    agent = load_agent(tmp_path / "continuous" / "latest.pt")
+    env = agent.make_env(seed=3)
+    td = env.reset()
+    with torch.no_grad():
+        ours = agent.actor(td.clone())[keys.ACTION]
+        theirs = trainer.actor(td.clone())[keys.ACTION]
+    assert torch.allclose(ours, theirs)
+    records = fly_policy(env, agent.actor, [0, 1], progress=False)
+    assert len(records) == 2 and all(r.steps >= 1 for r in records)
+    trainer.close()
+    env.close()
+
+
+def test_load_agent_rejects_other_checkpoints(tmp_path):
+    path = save_checkpoint(tmp_path / "x.pt", {"config": {"model": {"name": "stm"}}}, kind="vae")
+    with pytest.raises(CheckpointError, match="holds a 'vae', expected a 'td3-agent'"):
+        load_agent(path)
+    bad = save_checkpoint(
+        tmp_path / "y.pt", {"config": {"model": {"name": "stm"}}, "counters": {}}, kind=CHECKPOINT_KIND
+    )
+    with pytest.raises(CheckpointError, match="does not match a 'stm' agent"):
+        load_agent(bad)

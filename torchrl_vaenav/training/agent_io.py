@@ -1,0 +1,57 @@
+"""Loading a trained agent from a training checkpoint, for evaluation and deployment."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint
+from torchrl_vaenav.config import TrainConfig, validate
+from torchrl_vaenav.models import ConvVAE, make_agent, model_spec
+from torchrl_vaenav.training.td3 import CHECKPOINT_KIND, make_env
+
+
+@dataclass
+class LoadedAgent:
+    """The deterministic actor, its VAE (``None`` for mobilenet) and the run's configuration."""
+
+    actor: torch.nn.Module
+    vae: ConvVAE | None
+    config: TrainConfig
+    frames: int
+
+    def make_env(self, *, seed: int = 0, layout=None, layout_seed: int | None = None):
+        """An env with this agent's state construction, encoding with this agent's VAE."""
+        return make_env(self.config, self.vae, seed=seed, layout=layout, layout_seed=layout_seed)
+
+
+def load_agent(path: str | Path) -> LoadedAgent:
+    """Rebuild the actor (and VAE) saved in a training checkpoint (``latest.pt`` or ``best.pt``).
+
+    Raises:
+        CheckpointError: missing, corrupt or foreign files, or weights that do not fit the saved model.
+    """
+    data = load_checkpoint(path, kind=CHECKPOINT_KIND)
+    try:
+        cfg = validate(OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), data["config"])))
+    except Exception as err:
+        raise CheckpointError(f"{path}: its configuration is not valid: {err}") from None
+    spec = model_spec(cfg.model.name)
+    vae = None
+    try:
+        if spec.uses_vae:
+            vae = ConvVAE(**data["vae_hparams"])
+            vae.load_state_dict(data["vae"])
+        env = make_env(cfg, vae, seed=0)
+        actor, _ = make_agent(cfg.model.name, env.action_spec, frames=cfg.model.frames)
+        with torch.no_grad():
+            actor(env.reset())
+        env.close()
+        actor.load_state_dict(data["actor"])
+    except (KeyError, RuntimeError, ValueError) as err:
+        raise CheckpointError(f"{path} does not match a {cfg.model.name!r} agent: {err}") from None
+    actor.eval()
+    return LoadedAgent(actor, vae, cfg, int(data["counters"]["frames"]))
