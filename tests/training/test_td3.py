@@ -172,3 +172,11 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_cleanly(tmp_path):
     assert "interrupted: checkpoint saved" in stdout
     data = load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)
     assert 0 < data["counters"]["frames"] < 100000
+
+
+def test_wandb_offline_run_directory(tmp_path):
+    cfg = smoke(tmp_path, "single", **{"logger.backend": "wandb", "logger.mode": "offline"})
+    cfg.collector.total_frames = 200
+    train(cfg)
+    runs = list((Path(cfg.output_dir) / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1 and list(runs[0].glob("*.wandb")), "a real offline run that `wandb sync` can upload"

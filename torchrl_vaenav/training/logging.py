@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -33,7 +34,9 @@ class RunLogger:
             from torchrl.record.loggers.wandb import WandbLogger
 
             os.environ.setdefault("WANDB_SILENT", "true")
-            run_id = f"{cfg.model.name}-s{cfg.seed}-{abs(hash(str(self.out.resolve()))) % 10**8:08d}"
+            # stable across processes, so a resumed run logs to the same wandb run
+            digest = hashlib.sha1(str(self.out.resolve()).encode()).hexdigest()[:8]
+            run_id = f"{cfg.model.name}-s{cfg.seed}-{digest}"
             self.wandb = WandbLogger(
                 exp_name=f"{cfg.env.layout}__{cfg.model.name}__{cfg.seed}",
                 offline=cfg.logger.mode == "offline",
