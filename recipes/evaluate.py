@@ -42,16 +42,18 @@ def main(argv: list[str] | None = None) -> int:
     if layout == "random" and args.layout_seed is None:
         parser.error("--layout random needs --layout-seed (a fixed held-out corridor)")
     layout = args.layout if isinstance(layout, str) else list(layout)
+    agents = []
+    for path in args.checkpoints:  # every checkpoint is checked before any flight is flown
+        try:
+            agents.append((path, load_agent(path)))
+        except CheckpointError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     seeds = range(args.seed, args.seed + args.flights)
     results = {}
     if args.reference:
         results["reference (scripted)"] = fly_reference(layout, seeds, layout_seed=args.layout_seed)
-    for path in args.checkpoints:
-        try:
-            agent = load_agent(path)
-        except CheckpointError as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
+    for path, agent in agents:
         env = agent.make_env(seed=args.seed, layout=layout, layout_seed=args.layout_seed)
         name = f"{agent.config.model.name} ({path.parent.name}/{path.name}, {agent.frames} frames)"
         results[name] = fly_policy(env, agent.actor, seeds, desc=name)
