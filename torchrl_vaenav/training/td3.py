@@ -62,6 +62,12 @@ def make_env(
     return TransformedEnv(base, Compose(*stack, InitTracker(), RewardSum()))
 
 
+def loss_keys(model: str) -> list:
+    """What TD3Loss reads from a sample."""
+    key = model_spec(model).state_key
+    return [key, keys.ACTION, ("next", key), ("next", "reward"), ("next", "done"), ("next", "terminated")]
+
+
 def buffer_keys(model: str) -> list:
     """What the buffer keeps: pixels and depth once, the losses' inputs, episode starts."""
     spec = model_spec(model)
@@ -149,6 +155,7 @@ class Trainer:
         # no default batch size: TD3 and the VAE sample their own batch sizes from the same buffer
         self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.replay_buffer.capacity))
         self.keep = buffer_keys(cfg.model.name)
+        self.td3_keys = loss_keys(cfg.model.name)
         self.counters, self.timing = Counters(), Timing()
         self.rewards20: deque = deque(maxlen=20)
         self.distances20: deque = deque(maxlen=20)
@@ -219,8 +226,14 @@ class Trainer:
         self.last_eval = self.history["eval"][-1] if self.history["eval"] else None
 
     # ------------------------------------------------------------------------------------ updates
+    def _sample(self, batch_size: int, wanted: list):
+        """A batch of only the ``wanted`` entries: indices from the buffer's sampler, then a gather of
+        those entries alone (a full row carries ~64 KB of pixels and depth that TD3 does not read)."""
+        index, _ = self.buffer.sampler.sample(self.buffer.storage, batch_size)
+        return self.buffer.storage._storage.select(*wanted)[index]
+
     def _vae_update(self) -> dict:
-        sample = self.buffer.sample(self.cfg.vae.batch_size).select(keys.PIXELS, keys.DEPTH)
+        sample = self._sample(self.cfg.vae.batch_size, [keys.PIXELS, keys.DEPTH])
         out = self.vae_loss(sample)
         self.vae_opt.zero_grad()
         out["loss"].backward()
@@ -229,7 +242,7 @@ class Trainer:
         return {f"vae_{k}": v.item() for k, v in out.items()}
 
     def _td3_update(self) -> dict:
-        sample = self.buffer.sample(self.cfg.replay_buffer.batch_size)
+        sample = self._sample(self.cfg.replay_buffer.batch_size, self.td3_keys)
         q_loss, _ = self.loss.value_loss(sample)
         self.critic_opt.zero_grad()
         q_loss.backward()
