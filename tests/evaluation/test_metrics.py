@@ -52,3 +52,9 @@ def test_flight_table_fixed_input():
         "flights 3 · average distance 15.3 m · average avoidance rate (Eq. 2) 72.2% · "
         "success 33.3% · side collisions 0\n"
     )
+
+
+def test_flight_table_of_mixed_layouts_counts_by_position():
+    records = [rec(1, layout=(1, 2, 3)), rec(3, success=True, layout=(3, 1, 2))]
+    table = flight_table(records, title="random")
+    assert "| | #1 | #2 | #3 |" in table and "| times avoided | 2 | 1 | 1 |" in table

@@ -267,3 +267,12 @@ def test_frames_are_finite_everywhere(make_sim):
     while not sim.done:
         obs = sim.step(policy(sim))[0]
         assert np.isfinite(obs.depth).all()
+
+
+def test_success_passes_every_obstacle_even_a_deep_last_one(make_sim):
+    sim = make_sim(layout=[1, 2, 3, 4, 5, 6, 8, 9, 7], start_jitter=0.0)  # O7 (2 m deep) last
+    policy = ReferencePolicy()
+    sim.reset(seed=0)
+    while not sim.done:
+        ev = sim.step(policy(sim))[4]
+    assert ev.success and ev.obstacles_passed == 9

@@ -9,12 +9,15 @@ from torchrl_vaenav.evaluation.records import FlightRecord
 
 
 def flight_table(records: Sequence[FlightRecord], *, title: str) -> str:
-    """Per obstacle (in layout order): times avoided and avoidance rate; then the averages."""
+    """Per obstacle (in layout order): times avoided and avoidance rate; then the averages.
+
+    Flights through different corridors (the ``random`` layout) are counted by position: column ``#n`` is
+    the n-th obstacle of each flight, whichever it was.
+    """
     order = records[0].layout
-    if any(r.layout != order for r in records):
-        raise ValueError("flight_table needs records of one layout; split them by layout first")
+    same = all(r.layout == order for r in records)
     s = summarise(records, len(order))
-    head = "| | " + " | ".join(f"O{i}" for i in order) + " |"
+    head = "| | " + " | ".join(f"O{i}" if same else f"#{n}" for n, i in enumerate(order, start=1)) + " |"
     rule = "|---" * (len(order) + 1) + "|"
     times = "| times avoided | " + " | ".join(str(t) for t in s["times_avoided"]) + " |"
     rates = "| avoidance rate | " + " | ".join(f"{100 * r:.1f}%" for r in s["avoidance_rates"]) + " |"

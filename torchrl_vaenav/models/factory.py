@@ -22,7 +22,7 @@ class ModelSpec:
     state_key: str
     uses_vae: bool
     paper: str
-    deactivate_vmap: bool = False  # run TD3Loss's twin critics in a loop: faster for LSTM and CNN fronts here
+    deactivate_vmap: bool = False  # run TD3Loss's twin critics in a loop instead of under vmap
 
 
 MODELS: dict[str, ModelSpec] = {

@@ -207,7 +207,11 @@ class CorridorSim:
         success = not collision and x >= CORRIDOR_LENGTH
         self._events = Events(
             distance=x,
-            obstacles_passed=sum(o.x1 + cfg.uav_radius < x for o in self.layout.obstacles),
+            # reaching the finish line passes every obstacle, even O7 (2 m deep) in the last slot, whose far
+            # face plus the radius lies 0.2 m beyond the line
+            obstacles_passed=len(self.layout.obstacles)
+            if success
+            else sum(o.x1 + cfg.uav_radius < x for o in self.layout.obstacles),
             collision=collision,
             side_collision=side,
             collided_obstacle=self.layout.obstacles[hit - 1].id if hit > SHELL else hit,
