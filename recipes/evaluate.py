@@ -4,8 +4,10 @@
         --layout rearranged --flights 100 --out results/eval
 
 Writes ``<out>/<layout>.md`` and ``<out>/<layout>.csv``: per obstacle, times avoided and avoidance rate;
-then average distance, average avoidance rate (Equation 2) and side collisions (Table 10), policies side by
-side. Layouts: train, rearranged, random (with --layout-seed), or an explicit order such as 7-5-8.
+then average distance and average avoidance rate (Equation 2) with 95% intervals over flights, policies side
+by side, and the side collisions (Table 10). ``<out>/<layout>.records.json`` keeps every flight's record
+(for intervals over seeds: ``recipes/report.py``). Layouts: train, rearranged, random (with --layout-seed),
+or an explicit order such as 7-5-8.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 from torchrl_vaenav.checkpoint import CheckpointError
 from torchrl_vaenav.evaluation import fly_policy, fly_reference
 from torchrl_vaenav.evaluation.compare import comparison_markdown, write_comparison_csv
+from torchrl_vaenav.evaluation.records import records_to_json
 from torchrl_vaenav.sim.layouts import parse_order
 from torchrl_vaenav.training import load_agent
 
@@ -63,8 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     table = comparison_markdown(results, title=f"{stem} layout")
     (args.out / f"{stem}.md").write_text(table)
     write_comparison_csv(results, args.out / f"{stem}.csv")
+    (args.out / f"{stem}.records.json").write_text(records_to_json(results))
     print(table)
-    print(f"wrote {args.out / stem}.md and .csv")
+    print(f"wrote {args.out / stem}.md, .csv and .records.json")
     return 0
 
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import asdict, dataclass
 
 
 @dataclass(frozen=True)
@@ -28,3 +29,62 @@ class FlightRecord:
     side_collision: bool
     steps: int
     success: bool
+
+
+_FIELDS = {
+    "seed": int,
+    "layout": list,
+    "distance": float,
+    "obstacles_passed": int,
+    "collided_obstacle": int,
+    "side_collision": bool,
+    "steps": int,
+    "success": bool,
+}
+
+
+def _is(value, kind) -> bool:
+    if kind is bool:
+        return isinstance(value, bool)
+    if isinstance(value, bool):
+        return False
+    if kind is float:
+        return isinstance(value, (int, float))
+    if kind is list:
+        return isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+    return isinstance(value, kind)
+
+
+def records_to_json(results: dict[str, list[FlightRecord]]) -> str:
+    """``{policy: [records]}`` as JSON (plain lists and numbers)."""
+    return json.dumps({name: [asdict(r) for r in records] for name, records in results.items()}, indent=1)
+
+
+def records_from_json(text: str, *, source: str = "records") -> dict[str, list[FlightRecord]]:
+    """The inverse of :func:`records_to_json`, checking every field.
+
+    Raises:
+        ValueError: not JSON, or a record with a missing, extra or wrongly typed field.
+    """
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{source} is not JSON: {err}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: expected {{policy: [records]}}, got {type(data).__name__}")
+    out = {}
+    for name, rows in data.items():
+        if not isinstance(rows, list):
+            raise ValueError(f"{source}: {name!r} should hold a list of records")
+        records = []
+        for i, row in enumerate(rows):
+            if not isinstance(row, dict) or set(row) != set(_FIELDS):
+                got = sorted(row) if isinstance(row, dict) else type(row).__name__
+                raise ValueError(f"{source}: {name!r} record {i} has fields {got}, expected {sorted(_FIELDS)}")
+            for field, kind in _FIELDS.items():
+                value = row[field]
+                if not _is(value, kind):
+                    raise ValueError(f"{source}: {name!r} record {i}: {field}={value!r} is not {kind.__name__}")
+            records.append(FlightRecord(**{**row, "layout": tuple(row["layout"]), "distance": float(row["distance"])}))
+        out[name] = records
+    return out

@@ -74,8 +74,15 @@ def _truncate_csv(folder: Path, step: int) -> None:
 
 
 def read_scalars(out: Path) -> dict[str, list[tuple[int, float]]]:
-    """Every logged scalar of a run: ``{"train/loss_qvalue": [(step, value), ...], ...}``."""
+    """Every logged scalar of a run: ``{"train/loss_qvalue": [(step, value), ...], ...}``.
+
+    ``out`` is a run directory (``<out>/csv/scalars``) or a copy of its scalars (``<out>/scalars``).
+    """
     folder = Path(out) / SCALARS
+    if not folder.is_dir() and (Path(out) / "scalars").is_dir():
+        folder = Path(out) / "scalars"
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{out}: no logged scalars (expected {folder} or {Path(out) / 'scalars'})")
     result = {}
     for path in sorted(folder.glob("**/*.csv")):
         name = str(path.relative_to(folder).with_suffix(""))

@@ -26,7 +26,7 @@ from torchrl.envs.utils import ExplorationType
 from torchrl.objectives import SoftUpdate, TD3Loss
 from tqdm.auto import tqdm
 
-from torchrl_vaenav import keys
+from torchrl_vaenav import hardware, keys
 from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_vaenav.config import TrainConfig, validate
 from torchrl_vaenav.envs import CorridorEnv
@@ -430,6 +430,7 @@ class Trainer:
                     "timing": vars(self.timing),
                     "last_eval": self.last_eval,
                     "interrupted": interrupted,
+                    "hardware": hardware.describe(),
                 },
                 indent=2,
                 default=str,

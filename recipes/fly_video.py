@@ -1,0 +1,59 @@
+"""Fly a trained checkpoint once and write the flight as a GIF (camera, VAE depth, true depth, chase view).
+
+python recipes/fly_video.py runs/train__stm__0/best.pt --layout rearranged --seed 20000 --out flight.gif
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from torchrl_vaenav.checkpoint import CheckpointError
+from torchrl_vaenav.evaluation.video import record_flight
+from torchrl_vaenav.sim.layouts import parse_order
+from torchrl_vaenav.training import load_agent
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("checkpoint", type=Path, help="a training checkpoint (latest.pt or best.pt)")
+    parser.add_argument("--layout", default="train", help="train, rearranged, random or ids like 7-5-8")
+    parser.add_argument("--layout-seed", type=int, default=None, help="for --layout random: the corridor's seed")
+    parser.add_argument("--seed", type=int, default=20_000, help="the flight's start-jitter seed")
+    parser.add_argument("--max-steps", type=int, default=None, help="stop after this many control steps")
+    parser.add_argument("--out", type=Path, default=Path("flight.gif"))
+    args = parser.parse_args(argv)
+    if args.out.suffix.lower() != ".gif":
+        parser.error(f"--out must end in .gif, got {args.out}")
+    if args.max_steps is not None and args.max_steps < 1:
+        parser.error(f"--max-steps must be at least 1, got {args.max_steps}")
+    try:
+        layout = parse_order(args.layout)
+    except ValueError as err:
+        parser.error(str(err))
+    if layout == "random" and args.layout_seed is None:
+        parser.error("--layout random needs --layout-seed")
+    try:
+        agent = load_agent(args.checkpoint)
+    except CheckpointError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    layout = args.layout if isinstance(layout, str) else list(layout)
+    result = record_flight(
+        agent, args.out, layout=layout, seed=args.seed, layout_seed=args.layout_seed, max_steps=args.max_steps
+    )
+    end = "reached the end" if result["success"] else f"hit obstacle {result['collided_obstacle']}"
+    if not result["success"] and result["collided_obstacle"] == 0:
+        end = "hit the corridor shell"
+    if result["side_collision"]:
+        end += " (side collision)"
+    print(
+        f"{result['frames']} frames, {result['distance']:.1f} m, {result['obstacles_passed']} obstacles passed, "
+        f"{end}: wrote {args.out}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

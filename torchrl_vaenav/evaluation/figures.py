@@ -1,0 +1,91 @@
+"""Training curves like the paper's Figures 10-13, from the CSV scalars every run logs.
+
+Each run directory (or its copy under ``results/``) holds ``csv/scalars/train/average_reward_of_20_flights.csv``
+and ``.../average_distance_last_20_flights.csv`` (``frames,value`` rows, written by
+:class:`~torchrl_vaenav.training.logging.RunLogger` beside the offline wandb run). A model's seeds are put
+on one grid of env frames (linear interpolation inside the range every seed covers); the figure draws
+their mean and a band from the lowest to the highest seed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from torchrl_vaenav.training.logging import read_scalars
+
+REWARD = "train/average_reward_of_20_flights"
+DISTANCE = "train/average_distance_last_20_flights"
+PANELS = (
+    (REWARD, "average reward of every 20 flights"),
+    (DISTANCE, "average distance of the last 20 flights (m)"),
+)
+
+
+def seed_curves(runs: Sequence[str | Path], name: str, points: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """``(frames, values[seed, point])`` of one scalar over several runs of one model."""
+    if not runs:
+        raise ValueError("no runs given")
+    series = []
+    for run in runs:
+        rows = read_scalars(run).get(name)
+        if not rows:
+            raise KeyError(f"{run}: no {name!r} scalar was logged")
+        steps, values = np.array(rows, dtype=float).T
+        series.append((steps, values))
+    lo = max(s[0] for s, _ in series)
+    hi = min(s[-1] for s, _ in series)
+    grid = np.linspace(lo, hi, points) if hi > lo else np.array([lo])
+    return grid, np.stack([np.interp(grid, s, v) for s, v in series])
+
+
+def training_curves(
+    groups: Mapping[str, Sequence[str | Path]],
+    path: str | Path,
+    *,
+    title: str = "",
+    footnote: str = "",
+    smooth: int = 5,
+) -> Path:
+    """Figures 10-13 in one PNG: per model (``{label: [run dirs, one per seed]}``), the mean over seeds
+    and a min-max band, for the average reward of every 20 flights and the average distance of the last 20.
+
+    ``smooth``: width of a running mean over grid points (1 = none), applied per seed before the mean.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not groups:
+        raise ValueError("no models given")
+    if smooth < 1:
+        raise ValueError(f"smooth must be at least 1, got {smooth}")
+    fig, axes = plt.subplots(1, len(PANELS), figsize=(12, 4.2))
+    kernel = np.ones(smooth) / smooth
+    for ax, (name, ylabel) in zip(axes, PANELS, strict=True):
+        for label, runs in groups.items():
+            x, ys = seed_curves(runs, name)
+            if smooth > 1 and ys.shape[1] > smooth:
+                pad = (smooth // 2, smooth - 1 - smooth // 2)  # edge values, not zeros, at both ends
+                ys = np.stack([np.convolve(np.pad(y, pad, mode="edge"), kernel, mode="valid") for y in ys])
+            mean = ys.mean(axis=0)
+            (line,) = ax.plot(x, mean, label=f"{label} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+            if len(runs) > 1:
+                ax.fill_between(x, ys.min(axis=0), ys.max(axis=0), color=line.get_color(), alpha=0.2)
+        ax.set_xlabel("env frames")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    if footnote:
+        fig.text(0.01, 0.01, footnote, fontsize=7, color="0.35")
+    fig.tight_layout(rect=(0, 0.04 if footnote else 0, 1, 1))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
