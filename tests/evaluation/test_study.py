@@ -1,0 +1,94 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from torchrl_vaenav.evaluation import FlightRecord
+from torchrl_vaenav.evaluation.records import records_to_json
+from torchrl_vaenav.evaluation.study import collect_run, groups_of, load_study, run_summary, split_name
+
+ROOT = Path(__file__).resolve().parents[2]
+TRAIN = tuple(range(1, 10))
+REARRANGED = (7, 5, 8, 9, 2, 1, 6, 4, 3)
+
+
+def records(passed, layout=TRAIN):
+    return [
+        FlightRecord(20_000 + i, layout, 4.0 * p, p, -1 if p == 9 else layout[p], p % 2 == 1, 10 * p, p == 9)
+        for i, p in enumerate(passed)
+    ]
+
+
+def fake_run(root, name, model, passed, *, hardware=None):
+    run = root / name
+    (run / "eval").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"model": {"name": model}}))
+    summary = {"counters": {"frames": 1000, "train_seconds": 60.0}}
+    if hardware:
+        summary["hardware"] = hardware
+    (run / "summary.json").write_text(json.dumps(summary))
+    for stem, layout in (("train", TRAIN), ("rearranged", REARRANGED)):
+        (run / "eval" / f"{stem}.records.json").write_text(records_to_json({model: records(passed, layout)}))
+    scalars = run / "csv" / "scalars" / "train"
+    scalars.mkdir(parents=True)
+    for name_ in ("average_reward_of_20_flights", "average_distance_last_20_flights"):
+        (scalars / f"{name_}.csv").write_text("".join(f"{s},{s / 100 + len(passed)}\n" for s in range(0, 1000, 100)))
+    return run
+
+
+def test_split_name():
+    assert split_name("stm_ou__2") == ("stm_ou", 2) and split_name("reference") == ("reference", None)
+    with pytest.raises(ValueError, match="<group>__<seed>"):
+        split_name("stm__x")
+
+
+def test_collect_load_and_summaries(tmp_path):
+    runs = tmp_path / "runs"
+    fake_run(runs, "stm__0", "stm", [9, 9, 3, 1])
+    fake_run(runs, "stm__1", "stm", [9, 2, 2, 0], hardware={"cpu": "X", "cpu_cores": 2, "cuda": None})
+    for run in sorted(runs.iterdir()):
+        collect_run(run, tmp_path / "study" / run.name)
+    study = load_study(tmp_path / "study")
+    assert [r.name for r in study] == ["stm__0", "stm__1"]
+    assert (tmp_path / "study" / "stm__0" / "scalars" / "train").is_dir()
+    # a run without a recorded machine gets this one's, marked as recorded at collection
+    assert json.loads((tmp_path / "study" / "stm__0" / "summary.json").read_text())["hardware"]["note"]
+    assert study[1].hardware == "2-core X, CPU only"
+    s = run_summary(study[0], "train")
+    assert s["average_distance_m"] == pytest.approx(4.0 * (9 + 9 + 3 + 1) / 4)
+    assert s["times_avoided"][:4] == [4, 3, 3, 2] and s["order"] == TRAIN
+    assert run_summary(study[0], "random") is None
+    assert list(groups_of(study)) == ["stm"]
+
+
+def test_report_recipe_end_to_end(tmp_path):
+    runs = tmp_path / "runs"
+    fake_run(runs, "stm__0", "stm", [9, 9, 3, 1])
+    fake_run(runs, "stm__1", "stm", [9, 2, 2, 0])
+    fake_run(runs, "single__0", "single", [1, 1, 0, 0])
+    (runs / "reference" / "eval").mkdir(parents=True)
+    (runs / "reference" / "eval" / "train.records.json").write_text(records_to_json({"ref": records([9] * 4)}))
+    study, out, img = tmp_path / "study", tmp_path / "results.md", tmp_path / "img"
+    (study).mkdir()
+    (study / "discussion.md").write_text("## Discussion\n\nHand-written.")
+    done = subprocess.run(
+        [sys.executable, "recipes/report.py", "--collect", runs, "--study", study, "--out", out, "--img", img, "-d0"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    text = out.read_text()
+    assert "## Train corridor (Tables 5-8)" in text and "## Rearranged corridor" in text
+    assert "| reference | - | 36.0 | 36.0 (1 seed) |" in text
+    assert "| stm | 2 | 22.0, 13.0 |" in text and "| 22.6 m / 86.4% |" in text
+    assert "missed by" in text and "the paper's order stm > single holds" in text
+    assert text.rstrip().endswith("Hand-written.")
+    assert (img / "results_curves.png").is_file()
+    missing = subprocess.run(
+        [sys.executable, "recipes/report.py", "--study", tmp_path / "nothing"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert missing.returncode == 2 and "no study directory" in missing.stderr

@@ -1,0 +1,263 @@
+"""The reproduction study's report: small artifacts of every run under ``results/``, and the tables and
+figures of ``docs/results.md`` regenerated from them alone.
+
+A study directory holds one folder per run, ``<group>__<seed>`` (``stm__0``, ``stm_ou__0``, ...), and a
+``reference`` folder for the scripted policy. :func:`collect_run` copies what the report needs from a
+run directory (configuration, summary, logged scalars, evaluation records, the VAE's depth error per
+obstacle); :func:`write_report` reads only those copies.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from torchrl_vaenav import hardware
+from torchrl_vaenav.evaluation.metrics import summarise
+from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json
+from torchrl_vaenav.evaluation.stats import seed_aggregate
+
+N_OBSTACLES = 9
+REFERENCE = "reference"
+# The paper's Table 5-8 figures on its training corridor (average flight distance m, Equation 2).
+PAPER_TRAIN = {
+    "stm": (22.6, 0.864),
+    "continuous": (19.8, 0.816),
+    "single": (14.7, 0.738),
+    "mobilenet": (8.4, 0.538),
+}
+PAPER_REARRANGED_STM_RATE = 0.70  # section 4.6: "only the short-term memory model still has a 70% rate"
+
+
+@dataclass
+class StudyRun:
+    """One trained run (or the reference policy) as the report sees it."""
+
+    name: str
+    group: str
+    seed: int | None
+    config: dict = field(default_factory=dict)
+    summary: dict = field(default_factory=dict)
+    evals: dict[str, list[FlightRecord]] = field(default_factory=dict)  # layout stem -> records
+    depth: dict[int, float] = field(default_factory=dict)  # obstacle id -> depth error (m)
+    path: Path | None = None
+
+    @property
+    def model(self) -> str:
+        return self.config.get("model", {}).get("name", self.group)
+
+    @property
+    def hardware(self) -> str:
+        return hardware.label(self.summary.get("hardware"))
+
+
+def split_name(name: str) -> tuple[str, int | None]:
+    """``stm_ou__2`` -> ``("stm_ou", 2)``; ``reference`` -> ``("reference", None)``."""
+    group, sep, seed = name.rpartition("__")
+    if not sep:
+        return name, None
+    if not seed.isdigit():
+        raise ValueError(f"run folder {name!r} should be named <group>__<seed>, like stm__0")
+    return group, int(seed)
+
+
+def collect_run(run: str | Path, dest: str | Path, *, depth_frames=None) -> Path:
+    """Copy a run's small artifacts to ``dest``: config, summary, result, scalars, evaluations, and the
+    depth error per obstacle of its VAE on ``depth_frames`` (a TensorDict from
+    :func:`~torchrl_vaenav.training.vae_pretrain.collect_frames`), when given and the model has a VAE.
+    """
+    run, dest = Path(run), Path(dest)
+    if not run.is_dir():
+        raise FileNotFoundError(f"{run} is not a run directory")
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in ("config.json", "summary.json", "result.json"):
+        if (run / name).is_file():
+            shutil.copy2(run / name, dest / name)
+    summary = dest / "summary.json"
+    if summary.is_file():
+        data = json.loads(summary.read_text())
+        if "hardware" not in data:  # runs made before summaries named their machine
+            data["hardware"] = {**hardware.describe(), "note": "recorded when the run was collected"}
+            summary.write_text(json.dumps(data, indent=2))
+    if (run / "csv" / "scalars").is_dir():
+        shutil.copytree(run / "csv" / "scalars", dest / "scalars", dirs_exist_ok=True)
+    if (run / "eval").is_dir():
+        (dest / "eval").mkdir(exist_ok=True)
+        for path in (run / "eval").glob("*"):
+            if path.suffix in (".csv", ".md", ".json"):
+                shutil.copy2(path, dest / "eval" / path.name)
+    checkpoint = run / "latest.pt"
+    if depth_frames is not None and checkpoint.is_file():
+        from torchrl_vaenav.training import load_agent
+        from torchrl_vaenav.training.vae_pretrain import depth_error_by_obstacle
+
+        agent = load_agent(checkpoint)
+        if agent.vae is not None:
+            errors = depth_error_by_obstacle(agent.vae.eval(), depth_frames)
+            (dest / "depth_by_obstacle.json").write_text(json.dumps(errors, indent=2))
+    return dest
+
+
+def _records(path: Path) -> list[FlightRecord]:
+    results = records_from_json(path.read_text(), source=str(path))
+    if len(results) != 1:
+        raise ValueError(f"{path}: expected the records of one policy, found {list(results)}")
+    return next(iter(results.values()))
+
+
+def load_study(root: str | Path) -> list[StudyRun]:
+    """Every run folder under ``root`` with its evaluations (``eval/<layout>.records.json``)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"{root}: no study directory")
+    runs = []
+    for folder in sorted(p for p in root.iterdir() if p.is_dir()):
+        group, seed = split_name(folder.name)
+        run = StudyRun(folder.name, group, seed, path=folder)
+        for attr, name in (("config", "config.json"), ("summary", "summary.json")):
+            if (folder / name).is_file():
+                setattr(run, attr, json.loads((folder / name).read_text()))
+        for path in sorted((folder / "eval").glob("*.records.json")):
+            run.evals[path.name.removesuffix(".records.json")] = _records(path)
+        if (folder / "depth_by_obstacle.json").is_file():
+            depth = json.loads((folder / "depth_by_obstacle.json").read_text())
+            run.depth = {int(k): v["depth_error_m"] for k, v in depth.items()}
+        runs.append(run)
+    return runs
+
+
+def groups_of(runs: Sequence[StudyRun]) -> dict[str, list[StudyRun]]:
+    out = defaultdict(list)
+    for run in runs:
+        out[run.group].append(run)
+    return dict(out)
+
+
+def layout_family(stem: str) -> str:
+    """``random-1001`` -> ``random``: held-out random corridors are pooled per run."""
+    return stem.split("-")[0] if stem.startswith("random-") else stem
+
+
+def run_summary(run: StudyRun, family: str) -> dict | None:
+    """A run's metrics on a layout family (averaged over the corridors of ``random``), or ``None``."""
+    stems = [s for s in run.evals if layout_family(s) == family]
+    if not stems:
+        return None
+    parts = [summarise(run.evals[s], N_OBSTACLES) for s in stems]
+    keys = ("average_distance_m", "average_avoidance_rate", "side_collisions", "success_rate")
+    out = {k: float(np.mean([p[k] for p in parts])) for k in keys}
+    out["flights"] = sum(p["flights"] for p in parts)
+    out["corridors"] = len(stems)
+    if len(stems) == 1:
+        out["times_avoided"] = parts[0]["times_avoided"]
+        out["avoidance_rates"] = parts[0]["avoidance_rates"]
+        out["order"] = run.evals[stems[0]][0].layout
+    return out
+
+
+def _fmt_interval(agg, scale=1.0, digits=1, unit=""):
+    if agg.seeds < 2:
+        return f"{scale * agg.iqm.point:.{digits}f}{unit} (1 seed)"
+    return agg.iqm.format(scale, digits, unit)
+
+
+def summary_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
+    """Average distance and Equation 2 per group: each seed, IQM and mean with 95% intervals over seeds."""
+    lines = [
+        "| model | seeds | distance per seed (m) | distance IQM [95% CI] | distance mean [95% CI] "
+        "| Eq. 2 per seed | Eq. 2 IQM [95% CI] | Eq. 2 mean [95% CI] | side collisions / 100 flights | paper |",
+        "|---" * 10 + "|",
+    ]
+    for group, runs in groups.items():
+        rows = [(r, s) for r in runs if (s := run_summary(r, family)) is not None]
+        if not rows:
+            continue
+        dist = seed_aggregate([s["average_distance_m"] for _, s in rows])
+        rate = seed_aggregate([s["average_avoidance_rate"] for _, s in rows])
+        side = np.mean([100 * s["side_collisions"] / (s["flights"] / s["corridors"]) for _, s in rows])
+        paper = "-"
+        if family == "train" and group in PAPER_TRAIN:
+            paper = f"{PAPER_TRAIN[group][0]} m / {100 * PAPER_TRAIN[group][1]:.1f}%"
+        if family == "rearranged" and group == "stm":
+            paper = f"about {100 * PAPER_REARRANGED_STM_RATE:.0f}%"
+        seeds = "-" if group == REFERENCE else str(len(rows))
+        lines.append(
+            f"| {group} | {seeds} | {', '.join(f'{v:.1f}' for v in dist.values)} | {_fmt_interval(dist)} "
+            f"| {dist.mean.format() if dist.seeds > 1 else '-'} "
+            f"| {', '.join(f'{100 * v:.1f}%' for v in rate.values)} | {_fmt_interval(rate, 100, unit='%')} "
+            f"| {rate.mean.format(100, unit='%') if rate.seeds > 1 else '-'} | {side:.0f} | {paper} |"
+        )
+    return lines
+
+
+def obstacle_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
+    """Tables 5-9: per obstacle in flight order, times avoided and avoidance rate, averaged over seeds."""
+    orders, cells = set(), {}
+    for group, runs in groups.items():
+        rows = [s for r in runs if (s := run_summary(r, family)) is not None and "order" in s]
+        if rows:
+            orders.update(s["order"] for s in rows)
+            t = np.mean([s["times_avoided"] for s in rows], axis=0)
+            cells[group] = (t, np.mean([s["avoidance_rates"] for s in rows], axis=0))
+    if len(orders) != 1:
+        return []
+    order = orders.pop()
+    lines = ["| model | " + " | ".join(f"O{i}" for i in order) + " |", "|---" * (len(order) + 1) + "|"]
+    for group, (t, r) in cells.items():
+        cell = [f"{a:.0f} ({100 * b:.0f}%)" for a, b in zip(t, r, strict=True)]
+        lines.append(f"| {group} | " + " | ".join(cell) + " |")
+    return lines
+
+
+def depth_vs_avoidance(groups: dict[str, list[StudyRun]], path: Path | None = None) -> tuple[list[str], float | None]:
+    """Per obstacle of the train corridor: the VAE's depth error against the avoidance rate R_n of the same
+    run; the lines of a table, and Spearman's rank correlation over every (run, obstacle) pair."""
+    import scipy.stats
+
+    pairs = []  # (group, obstacle, depth error, rate)
+    for group, runs in groups.items():
+        for run in runs:
+            s = run_summary(run, "train")
+            if not run.depth or s is None or "order" not in s:
+                continue
+            for obstacle, rate in zip(s["order"], s["avoidance_rates"], strict=True):
+                if obstacle in run.depth:
+                    pairs.append((group, obstacle, run.depth[obstacle], rate))
+    if not pairs:
+        return [], None
+    rho = None
+    if len(pairs) > 2:
+        rho = float(scipy.stats.spearmanr([p[2] for p in pairs], [p[3] for p in pairs]).statistic)
+    lines = ["| obstacle | depth error (m), mean over runs | R_n, mean over runs |", "|---|---|---|"]
+    for obstacle in sorted({p[1] for p in pairs}):
+        sel = [p for p in pairs if p[1] == obstacle]
+        depth, rate = np.mean([p[2] for p in sel]), np.mean([p[3] for p in sel])
+        lines.append(f"| O{obstacle} | {depth:.2f} | {100 * rate:.0f}% |")
+    if path is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        for group in dict.fromkeys(p[0] for p in pairs):
+            sel = [p for p in pairs if p[0] == group]
+            ax.scatter([p[2] for p in sel], [100 * p[3] for p in sel], label=group)
+            for p in sel:
+                ax.annotate(f"O{p[1]}", (p[2], 100 * p[3]), fontsize=7, xytext=(3, 2), textcoords="offset points")
+        ax.set_xlabel("VAE depth error near the obstacle (m)")
+        ax.set_ylabel("avoidance rate R_n (%)")
+        ax.set_title(f"depth quality vs avoidance, train corridor (Spearman {rho:.2f})" if rho is not None else "")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+    return lines, rho
