@@ -1,6 +1,14 @@
 #!/usr/bin/env bash
-# The test suite: lint, then pytest. Extra arguments go to pytest.
+# The test suite: lint, pytest (the unit tests, then the notebooks at small budgets), and the strict docs
+# build. Extra arguments go to the unit-test pytest call (e.g. `bash scripts/test.sh -k metrics`).
+EXTRAS="${EXTRAS:-dev,docs,notebooks}"
 source "$(dirname "${BASH_SOURCE[0]}")/_venv.sh"
 ruff check .
 ruff format --check . || { echo "run 'ruff format .' to fix the formatting above" >&2; exit 1; }
 python -m pytest -q "$@"
+# the notebooks run top to bottom with a few hundred frames; their run folders go to a scratch directory
+scratch="$(mktemp -d)"
+trap 'rm -rf "$scratch"' EXIT
+VAENAV_NOTEBOOK_FRAMES=400 VAENAV_NOTEBOOK_FLIGHTS=2 VAENAV_RUNS="$scratch" \
+  python -m pytest -q --nbmake notebooks -p no:cacheprovider
+NO_MKDOCS_2_WARNING=1 mkdocs build --strict --quiet --site-dir "$scratch/site"

@@ -276,3 +276,17 @@ def test_success_passes_every_obstacle_even_a_deep_last_one(make_sim):
     while not sim.done:
         ev = sim.step(policy(sim))[4]
     assert ev.success and ev.obstacles_passed == 9
+
+
+def test_render_camera_and_views_leave_the_uav_where_it_is(make_sim):
+    sim = make_sim()
+    sim.reset(seed=0)
+    before = sim.position.copy()
+    rgb, depth = sim.render_camera((1.0, 0.0, 2.5))  # 2 m before the first obstacle
+    assert rgb.shape == (16, 32, 3) and rgb.dtype == np.uint8
+    assert depth.shape == (16, 32) and 1.5 < float(depth[8, 16]) < 2.0  # the pillar face, 0.2 m before x = 3
+    view = sim.render_view((0.5, -1.5, 4.0), (3.0, 0.0, 2.0), size=(40, 30))
+    assert view.shape == (30, 40, 3)
+    np.testing.assert_array_equal(sim.position, before)
+    with pytest.raises(ValueError, match="3 finite numbers"):
+        sim.render_camera((1.0, float("nan"), 2.0))

@@ -43,7 +43,7 @@ class CorridorEnv(EnvBase):
         config: a :class:`~torchrl_vaenav.sim.SimConfig`; keyword ``overrides`` replace its fields
             (``layout``, ``width``, ``height``, ``hfov_deg``, ``control_hz``, ``imu_noise``, ...).
         seed: seed of the simulator's generator; ``set_seed`` reseeds it.
-        device: where the output tensors live.
+        device (torch.device | str): where the output tensors live.
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs

@@ -35,7 +35,8 @@ class VAELoss(LossModule):
         vae: the :class:`~torchrl_vaenav.models.ConvVAE` to train.
         beta: weight of the KL term (> 0).
         far: the camera's far plane (m), to express the depth error in metres.
-        pixels_key, depth_key: where the pairs are read from.
+        pixels_key (NestedKey): where the RGB frames are read from.
+        depth_key (NestedKey): where the true depth maps are read from.
 
     Examples:
         >>> vae = ConvVAE()

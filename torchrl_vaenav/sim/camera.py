@@ -70,13 +70,13 @@ class Camera:
         return rgba[..., :3].copy(), depth, seg_out
 
 
-def render_chase(client: int, position, renderer: int = p.ER_TINY_RENDERER) -> np.ndarray:
-    """A third-person view from behind and above ``position``: ``[240, 320, 3]`` uint8."""
-    x, y, z = position
-    w, h = CHASE_SIZE
-    eye = (max(x - 2.0, SHELL_X0 + 0.3), 0.5 * y, z + 0.8)  # behind and above, inside the shell
-    view = p.computeViewMatrix(eye, (x + 2.0, y, z - 0.2), (0, 0, 1), physicsClientId=client)
-    proj = p.computeProjectionMatrixFOV(fov=60.0, aspect=w / h, nearVal=0.05, farVal=30.0)
+def render_view(
+    client: int, eye, target, *, size=CHASE_SIZE, fov: float = 60.0, renderer: int = p.ER_TINY_RENDERER
+) -> np.ndarray:
+    """A view from ``eye`` towards ``target`` (m), z up: ``[height, width, 3]`` uint8 for ``size = (w, h)``."""
+    w, h = size
+    view = p.computeViewMatrix(tuple(eye), tuple(target), (0, 0, 1), physicsClientId=client)
+    proj = p.computeProjectionMatrixFOV(fov=fov, aspect=w / h, nearVal=0.05, farVal=30.0)
     _, _, rgba, _, _ = p.getCameraImage(
         w,
         h,
@@ -88,3 +88,10 @@ def render_chase(client: int, position, renderer: int = p.ER_TINY_RENDERER) -> n
         **LIGHT,
     )
     return np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[..., :3].copy()
+
+
+def render_chase(client: int, position, renderer: int = p.ER_TINY_RENDERER) -> np.ndarray:
+    """A third-person view from behind and above ``position``: ``[240, 320, 3]`` uint8."""
+    x, y, z = position
+    eye = (max(x - 2.0, SHELL_X0 + 0.3), 0.5 * y, z + 0.8)  # behind and above, inside the shell
+    return render_view(client, eye, (x + 2.0, y, z - 0.2), renderer=renderer)

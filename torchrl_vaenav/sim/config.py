@@ -20,10 +20,12 @@ class SimConfig:
         layout_seed: for ``"random"``: draw the layout once from this seed (a held-out test
             corridor). ``None`` draws a new random layout at every reset from the simulator's
             generator (randomised training). Ignored for the other layouts.
-        width, height: camera image size (pixels). The paper's camera is 178 x 72.
+        width: camera image width (pixels). The paper's camera is 178 x 72.
+        height: camera image height (pixels).
         hfov_deg: horizontal field of view (degrees). The vertical one follows from the aspect
             ratio: 44.0 degrees at 178 x 72 and 90 degrees horizontal.
-        near, far: clipping planes (m). Depth is clipped at ``far`` and normalised by it.
+        near: near clipping plane (m).
+        far: far clipping plane (m). Depth is clipped at ``far`` and normalised by it.
         control_hz: actions per second. One step lasts ``1 / control_hz`` s.
         substeps: kinematic substeps per control step; collisions are checked at each of them.
         forward_speed: constant speed along x (m/s). The paper's 1 m/s.

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from torchrl_vaenav.sim.camera import Camera, render_chase
+from torchrl_vaenav.sim.camera import Camera, render_chase, render_view
 from torchrl_vaenav.sim.config import SimConfig
 from torchrl_vaenav.sim.geometry import CORRIDOR_HEIGHT, CORRIDOR_LENGTH, HALF_WIDTH
 from torchrl_vaenav.sim.layouts import Layout, make_layout
@@ -275,6 +275,20 @@ class CorridorSim:
         image = render_chase(cid, self._position, self._camera.renderer)
         p.resetBasePositionAndOrientation(marker, PARKED, (0, 0, 0, 1), physicsClientId=cid)
         return image
+
+    def render_camera(self, position) -> tuple[np.ndarray, np.ndarray]:
+        """The UAV camera's ``(rgb [H, W, 3] uint8, depth [H, W] m)`` from ``position``, without moving the UAV."""
+        self._check_open()
+        position = np.asarray(position, dtype=float)
+        if position.shape != (3,) or not np.all(np.isfinite(position)):
+            raise ValueError(f"position must be 3 finite numbers (x, y, z in m), got {position.tolist()}")
+        rgb, depth, _ = self._camera.render(position)
+        return rgb, depth
+
+    def render_view(self, eye, target, *, size=(320, 240), fov: float = 60.0) -> np.ndarray:
+        """Any view of the corridor, from ``eye`` towards ``target`` (m): ``[h, w, 3]`` uint8."""
+        self._check_open()
+        return render_view(self._client, eye, target, size=size, fov=fov, renderer=self._camera.renderer)
 
     # ----------------------------------------------------------------------------------- life
     def _check_open(self) -> None:
