@@ -1,6 +1,6 @@
 import pytest
 import torch
-from test_td3 import smoke
+from smoke import smoke
 
 from torchrl_vaenav import keys
 from torchrl_vaenav.checkpoint import CheckpointError, save_checkpoint

@@ -4,7 +4,7 @@ import sys
 from pathlib import Path
 
 from PIL import Image
-from test_td3 import smoke
+from smoke import smoke
 
 from torchrl_vaenav.evaluation.records import records_from_json
 from torchrl_vaenav.training import train

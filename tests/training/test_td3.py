@@ -5,32 +5,18 @@ from pathlib import Path
 
 import pytest
 import torch
+from smoke import smoke
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_vaenav import keys
 from torchrl_vaenav.checkpoint import CheckpointError
-from torchrl_vaenav.config import TrainConfig, validate
+from torchrl_vaenav.config import validate
 from torchrl_vaenav.models import ConvVAE
 from torchrl_vaenav.training import Trainer, buffer_keys, make_env, train
 from torchrl_vaenav.training.logging import read_scalars
 from torchrl_vaenav.training.states import refresh_states
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def smoke(tmp_path, model="single", **changes) -> TrainConfig:
-    cfg = TrainConfig()
-    cfg.model.name = model
-    cfg.output_dir = str(tmp_path / model)
-    cfg.collector.total_frames, cfg.collector.frames_per_batch, cfg.collector.init_random_frames = 300, 100, 100
-    cfg.replay_buffer.batch_size, cfg.vae.batch_size, cfg.vae.warmup_updates = 16, 8, 2
-    cfg.eval.every_frames, cfg.eval.flights, cfg.eval.final_flights = 200, 1, 1
-    cfg.checkpoint_every, cfg.logger.backend, cfg.progress = 100, "csv", False
-    cfg.optim.utd_ratio = 0.2
-    for path, value in changes.items():
-        group, _, name = path.rpartition(".")
-        setattr(getattr(cfg, group) if group else cfg, name, value)
-    return cfg
 
 
 @pytest.mark.parametrize(

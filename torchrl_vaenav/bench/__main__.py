@@ -1,4 +1,4 @@
-"""``python -m torchrl_vaenav.bench {env,vae} ...``: benchmarks that print JSON."""
+"""``python -m torchrl_vaenav.bench {env,vae,train,pilot} ...``: benchmarks that print JSON."""
 
 from __future__ import annotations
 
@@ -23,6 +23,10 @@ def main(argv: list[str] | None = None) -> None:
     tr.add_argument("--frames", type=int, default=1000, help="frames collected after the random ones, with updates")
     tr.add_argument("--init", type=int, default=500, help="random initial frames (no updates)")
     tr.add_argument("--utd-ratio", type=float, default=1.0, help="TD3 updates per frame")
+    pi = sub.add_parser("pilot", help="Pilot decision latency per tick: torch, onnxruntime, torch.export")
+    pi.add_argument("--checkpoint", required=True, help="a training checkpoint (latest.pt or best.pt)")
+    pi.add_argument("--ticks", type=int, default=1000, help="control ticks timed per backend")
+    pi.add_argument("--threads", type=int, default=1, help="intra-op threads of torch and onnxruntime")
     args = parser.parse_args(argv)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # keep stdout pure JSON
     if args.what == "env":
@@ -44,6 +48,12 @@ def main(argv: list[str] | None = None) -> None:
         if args.frames < 1 or args.init < 128 or args.utd_ratio <= 0:
             parser.error("--frames must be >= 1, --init >= 128 (one TD3 batch) and --utd-ratio > 0")
         result = run(model=args.model, frames=args.frames, init=args.init, utd_ratio=args.utd_ratio)
+    elif args.what == "pilot":
+        from torchrl_vaenav.bench.pilot import run
+
+        if args.ticks < 1 or args.threads < 1:
+            parser.error(f"--ticks and --threads must be at least 1, got {args.ticks} and {args.threads}")
+        result = run(checkpoint=args.checkpoint, ticks=args.ticks, threads=args.threads)
     result = {"benchmark": args.what, "date": time.strftime("%Y-%m-%d"), "python": platform.python_version(), **result}
     print(json.dumps(result, indent=2))
 

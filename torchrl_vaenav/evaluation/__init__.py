@@ -1,6 +1,6 @@
 """Test flights, the paper's metrics (Equation 2) and tables."""
 
-from torchrl_vaenav.evaluation.flights import fly_policy, fly_reference
+from torchrl_vaenav.evaluation.flights import fly_controller, fly_policy, fly_reference
 from torchrl_vaenav.evaluation.metrics import (
     average_avoidance_rate,
     average_distance,
@@ -20,6 +20,7 @@ __all__ = [
     "avoidance_rates",
     "flight_summary_line",
     "flight_table",
+    "fly_controller",
     "fly_policy",
     "fly_reference",
     "side_collisions",

@@ -1,4 +1,4 @@
-"""Seeded test flights of the scripted reference policy in the simulator."""
+"""Seeded test flights: of any controller in the bare simulator, and of a TorchRL policy in its env."""
 
 from __future__ import annotations
 
@@ -11,27 +11,30 @@ from torchrl_vaenav.sim import CorridorSim, ReferencePolicy
 from torchrl_vaenav.sim.layouts import LayoutSpec
 
 
-def fly_reference(
+def fly_controller(
+    controller,
     layout: LayoutSpec,
     seeds: Iterable[int],
     *,
     progress: bool = True,
+    desc: str = "flights",
     **sim_kwargs,
 ) -> list[FlightRecord]:
-    """Fly the reference policy once per seed (the seed sets the start jitter) on ``layout``.
+    """Fly ``controller`` once per seed (the seed sets the start jitter) on ``layout``, in the bare simulator.
 
-    ``sim_kwargs`` are :class:`~torchrl_vaenav.sim.SimConfig` fields (camera size, control rate, ...).
+    ``controller(sim, observation) -> action`` is called every control step; ``controller.reset()``, when
+    it exists, at every flight's start. ``sim_kwargs`` are :class:`~torchrl_vaenav.sim.SimConfig` fields.
     """
     seeds = list(seeds)
     sim = CorridorSim(layout=layout, **sim_kwargs)
-    policy = ReferencePolicy()
     records = []
     try:
-        for seed in tqdm(seeds, desc=f"reference on {sim.layout.name}", disable=not progress, leave=False):
-            sim.reset(seed=seed)
-            policy.reset()
+        for seed in tqdm(seeds, desc=desc, disable=not progress, leave=False):
+            obs = sim.reset(seed=seed)
+            if hasattr(controller, "reset"):
+                controller.reset()
             while not sim.done:
-                sim.step(policy(sim))
+                obs = sim.step(controller(sim, obs))[0]
             ev = sim.events
             records.append(
                 FlightRecord(
@@ -48,6 +51,25 @@ def fly_reference(
     finally:
         sim.close()
     return records
+
+
+class _Scripted:
+    """The reference policy as a controller: it reads the simulator's true state, not the observation."""
+
+    def __init__(self) -> None:
+        self.policy = ReferencePolicy()
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def __call__(self, sim: CorridorSim, obs) -> object:
+        return self.policy(sim)
+
+
+def fly_reference(layout: LayoutSpec, seeds: Iterable[int], *, progress: bool = True, **sim_kwargs):
+    """Fly the scripted reference policy once per seed on ``layout`` (see :func:`fly_controller`)."""
+    name = layout if isinstance(layout, str) else "-".join(map(str, layout))
+    return fly_controller(_Scripted(), layout, seeds, progress=progress, desc=f"reference on {name}", **sim_kwargs)
 
 
 def fly_policy(env, policy, seeds: Iterable[int], *, progress: bool = True, desc: str = "test flights"):
