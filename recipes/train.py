@@ -3,7 +3,7 @@
     python recipes/train.py                        # the default stm model at the default budget
     python recipes/train.py model=single preset=quick
     python recipes/train.py -m model=single,continuous,stm seed=0,1,2   # a sweep (Hydra multirun)
-    python recipes/train.py output_dir=runs/stm resume=true             # continue from runs/stm/latest.pt
+    python recipes/train.py output_dir=runs/stm resume=true             # continue runs/stm/latest.pt (if any)
 
 Configuration groups: env, model, vae, collector, replay_buffer, optim, logger, eval (recipes/config).
 """
@@ -17,6 +17,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from torchrl_vaenav.checkpoint import CheckpointError
 from torchrl_vaenav.config import TrainConfig, validate
 from torchrl_vaenav.evaluation.tables import flight_summary_line
 from torchrl_vaenav.training import train
@@ -38,7 +39,11 @@ def main(cfg: DictConfig) -> None:
     except Exception as err:  # omegaconf validation errors and ours
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
-    result = train(config)
+    try:
+        result = train(config)
+    except (FileExistsError, CheckpointError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
     c, t = result.counters, result.timing
     print(
         f"\n{config.model.name}: {c.frames} env frames, {c.flights} flights, {c.td3_updates} TD3 updates, "

@@ -24,11 +24,10 @@ for run in $RUNS; do
     seed=${run##*:}
     dir="runs/study/${model}${TAG:+_$TAG}__${seed}"
     if [[ ! -f "$dir/result.json" ]]; then
-        resume=false
-        [[ -f "$dir/latest.pt" ]] && resume=true
-        echo "== train $dir (resume=$resume)"
+        echo "== train $dir"
+        # resume=true continues latest.pt when there is one, and starts from scratch when there is not
         # shellcheck disable=SC2086
-        python recipes/train.py model="$model" seed="$seed" output_dir="$dir" resume=$resume progress=false $EXTRA \
+        python recipes/train.py model="$model" seed="$seed" output_dir="$dir" resume=true progress=false $EXTRA \
             || { echo "!! $dir did not finish"; continue; }
     fi
     [[ ${STUDY_EVAL:-1} == 1 ]] || continue

@@ -154,6 +154,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"vae.batch_size ({cfg.vae.batch_size}) is larger than replay_buffer.capacity")
     for name in ("actor_lr", "critic_lr", "tau", "utd_ratio"):
         _positive(f"optim.{name}", getattr(cfg.optim, name))
+    _positive("optim.gamma", cfg.optim.gamma)
     if not 0 < cfg.optim.gamma < 1:
         raise ValueError(f"optim.gamma must lie in (0, 1), got {cfg.optim.gamma!r}")
     if cfg.optim.tau > 1:

@@ -58,7 +58,7 @@ def parse_order(spec: LayoutSpec) -> tuple[int, ...] | str:
         spec = [int(p) for p in parts]
     try:
         ids = [int(i) for i in spec]
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"layout {spec!r} is not a name or a sequence of ids; {accepted}") from None
     if any(isinstance(i, bool) or int(i) != i for i in spec):
         raise ValueError(f"layout {spec!r} holds non-integer ids; {accepted}")

@@ -125,7 +125,15 @@ class Trainer:
         self.cfg = validate(cfg)
         self.spec = model_spec(cfg.model.name)
         self.out = Path(cfg.output_dir)
+        latest = self.out / "latest.pt"
+        if not cfg.resume and latest.is_file():
+            raise FileExistsError(
+                f"{self.out} already holds a run ({latest}): pass resume=true to continue it, "
+                "or choose another output_dir"
+            )
         self.out.mkdir(parents=True, exist_ok=True)
+        for stale in self.out.glob(".*.pt.*.tmp"):  # a checkpoint write that a kill interrupted
+            stale.unlink()
         torch.manual_seed(cfg.seed)  # the env's simulator has its own generator, seeded below
         self.vae = ConvVAE() if self.spec.uses_vae else None
         self.env = make_env(cfg, self.vae, seed=cfg.seed)
@@ -162,9 +170,14 @@ class Trainer:
         self.history: dict[str, list] = {"flight_reward": [], "flight_distance": [], "eval": []}
         self.last_eval = self.best_eval = None
         self.eval_env = None
+        # resume=true continues latest.pt; without one (killed before its first checkpoint) the run starts
+        # from scratch and drops the partial logs of the attempt before
+        resume_step = None
         if cfg.resume:
-            self._resume()
-        self.logger = RunLogger(self.out, cfg, resume_step=self.counters.frames if cfg.resume else None)
+            if latest.is_file():
+                self._resume()
+            resume_step = self.counters.frames
+        self.logger = RunLogger(self.out, cfg, resume_step=resume_step)
 
     # ------------------------------------------------------------------------------------ state
     def state_dict(self) -> dict:

@@ -1,0 +1,67 @@
+"""``python -m torchrl_vaenav.reliability {kill,soak,parallel} ...``: the reliability runs; JSON on stdout."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+import time
+
+from torchrl_vaenav import hardware
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m torchrl_vaenav.reliability", description=__doc__)
+    sub = parser.add_subparsers(dest="what", required=True)
+    kill = sub.add_parser("kill", help="kill -9 a training run repeatedly, resume it, check what survived")
+    kill.add_argument("--trials", type=int, default=20)
+    kill.add_argument("--frames", type=int, default=8000, help="the run's frame budget")
+    kill.add_argument("--model", default="stm")
+    kill.add_argument("--out", default="runs/reliability/kill")
+    kill.add_argument("--no-compare", action="store_true", help="skip the uninterrupted reference runs")
+    soak = sub.add_parser("soak", help="memory over a long training run")
+    soak.add_argument("--frames", type=int, default=100_000)
+    soak.add_argument("--utd-ratio", type=float, default=0.1, help="TD3 updates per frame (0.1: 10,000 per 100k)")
+    soak.add_argument("--model", default="stm")
+    soak.add_argument("--capacity", type=int, default=5000)
+    sub.add_parser("parallel", help="a ParallelEnv worker killed mid-run")
+    args = parser.parse_args(argv)
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+    if args.what == "kill":
+        from torchrl_vaenav.reliability.kill import run
+
+        if args.trials < 1:
+            parser.error(f"--trials must be at least 1, got {args.trials}")
+        report = run(
+            args.out,
+            trials=args.trials,
+            total_frames=args.frames,
+            model=args.model,
+            compare=not args.no_compare,
+            progress=lambda m: print(m, file=sys.stderr),
+        )
+        result = {**dataclasses.asdict(report), "data_lost": report.data_lost}
+    elif args.what == "soak":
+        from torchrl_vaenav.reliability.soak import run
+
+        if args.utd_ratio <= 0:
+            parser.error(f"--utd-ratio must be positive, got {args.utd_ratio}")
+        try:
+            report = run(frames=args.frames, model=args.model, utd_ratio=args.utd_ratio, capacity=args.capacity)
+        except ValueError as err:
+            parser.error(str(err))
+        result = {**dataclasses.asdict(report), "growth": report.growth}
+        result["samples"] = result["samples"][:: max(1, len(result["samples"]) // 50)]
+    else:
+        from torchrl_vaenav.reliability.parallel import killed_worker
+
+        result = killed_worker()
+    result = {"run": args.what, "date": time.strftime("%Y-%m-%d"), "hardware": hardware.describe(), **result}
+    print(json.dumps(result, indent=2, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,217 @@
+"""Kill -9 trials: a training run is killed again and again, some kills landing inside a checkpoint write,
+and resumed each time; then every invariant that protects a researcher's hours is checked.
+
+    python -m torchrl_vaenav.reliability kill --trials 20 --out runs/reliability/kill
+
+After every kill: ``latest.pt`` (when one was written) loads (``weights_only``) and is not corrupt; no
+temporary file is mistaken for a checkpoint. At the end (one last uninterrupted resume to the frame budget):
+the frame counter reaches the budget, the CSV curves hold every batch exactly once (no gap, no duplicate),
+and the first kill's checkpoint is compared with an uninterrupted run of the same seed stopped at the same
+frame count.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint
+from torchrl_vaenav.training.td3 import CHECKPOINT_KIND
+
+ROOT = Path(__file__).resolve().parents[2]
+FRAMES_PER_BATCH = 100
+
+
+@dataclass
+class KillReport:
+    trials: int = 0
+    kills_during_write: int = 0
+    kills_before_first_checkpoint: int = 0
+    corrupt_checkpoints: int = 0
+    resumed_from: list[int] = field(default_factory=list)
+    final_frames: int = 0
+    csv_rows: int = 0
+    csv_gaps: int = 0
+    csv_duplicates: int = 0
+    compared_at_frames: int | None = None
+    max_weight_difference: float | None = None  # a checkpoint written before any resume vs uninterrupted
+    max_weight_difference_after_resumes: float | None = None  # the final checkpoint vs uninterrupted
+    seconds: float = 0.0
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def data_lost(self) -> bool:
+        return bool(self.corrupt_checkpoints or self.csv_gaps or self.csv_duplicates or self.problems)
+
+
+def _command(out: Path, total_frames: int, *, resume: bool, seed: int, model: str) -> list[str]:
+    return [
+        sys.executable,
+        str(ROOT / "recipes" / "train.py"),
+        "preset=smoke",
+        f"model={model}",
+        f"seed={seed}",
+        f"output_dir={out}",
+        f"resume={'true' if resume else 'false'}",
+        f"collector.total_frames={total_frames}",
+        f"collector.frames_per_batch={FRAMES_PER_BATCH}",
+        f"checkpoint_every={FRAMES_PER_BATCH}",
+        "eval.every_frames=100000",
+        "hydra.run.dir=" + str(out / "hydra"),
+    ]
+
+
+def _launch(cmd: list[str], log: Path) -> subprocess.Popen:
+    env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+    with open(log, "ab") as f:
+        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+
+
+def _checkpoint_frames(path: Path) -> int | None:
+    """Frames of a loadable checkpoint, ``None`` when there is none; raises CheckpointError if corrupt."""
+    if not path.is_file():
+        return None
+    return int(load_checkpoint(path, kind=CHECKPOINT_KIND)["counters"]["frames"])
+
+
+def _kill_during_write(proc: subprocess.Popen, out: Path, timeout: float) -> bool:
+    """Poll for a checkpoint's temporary file and kill the moment one appears (True if it did)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        if any(out.glob(".latest.pt.*.tmp")):
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+            return True
+        time.sleep(0.0005)
+    return False
+
+
+def _csv_check(out: Path, report: KillReport) -> None:
+    path = out / "csv" / "scalars" / "train" / "flights.csv"
+    with open(path, newline="") as f:
+        steps = [int(float(row[0])) for row in csv.reader(f) if row]
+    report.csv_rows = len(steps)
+    report.csv_duplicates = len(steps) - len(set(steps))
+    expected = list(range(FRAMES_PER_BATCH, report.final_frames + 1, FRAMES_PER_BATCH))
+    report.csv_gaps = len(set(expected) - set(steps))
+    if sorted(steps) != steps:
+        report.problems.append("CSV steps are not in increasing order")
+
+
+def _max_difference(a: dict, b: dict) -> float:
+    worst = 0.0
+    for part in ("actor", "loss", "vae"):
+        if part not in a:
+            continue
+        for key, tensor in a[part].items():
+            other = b[part][key]
+            if torch.is_floating_point(tensor):
+                worst = max(worst, float((tensor - other).abs().max()) if tensor.numel() else 0.0)
+    return worst
+
+
+def _reference(out: Path, frames: int, seed: int, model: str, log: Path, report: KillReport) -> dict | None:
+    """An uninterrupted run of the same seed to ``frames``: its final checkpoint."""
+    if _launch(_command(out, frames, resume=False, seed=seed, model=model), log).wait() != 0:
+        report.problems.append(f"the uninterrupted reference run to {frames} frames failed (see {log})")
+        return None
+    return load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)
+
+
+def run(
+    out: str | Path,
+    *,
+    trials: int = 20,
+    total_frames: int = 8000,
+    model: str = "stm",
+    seed: int = 0,
+    write_every: int = 3,
+    kill_window: tuple[float, float] = (5.0, 15.0),
+    rng_seed: int = 0,
+    compare: bool = True,
+    progress=print,
+) -> KillReport:
+    """Run the trials (see the module docstring). ``write_every``: every n-th kill waits for a checkpoint
+    write; the others land at a uniformly random time in ``kill_window`` seconds after launch."""
+    if trials < 1 or total_frames < 2 * FRAMES_PER_BATCH:
+        raise ValueError(f"need trials >= 1 and total_frames >= {2 * FRAMES_PER_BATCH}, got {trials}, {total_frames}")
+    out = Path(out)
+    if out.exists():
+        shutil.rmtree(out)
+    run_dir, log = out / "run", out / "log.txt"
+    out.mkdir(parents=True)
+    rng = random.Random(rng_seed)
+    report, start = KillReport(), time.monotonic()
+    first_copy = None
+    for trial in range(trials):
+        before = _checkpoint_frames(run_dir / "latest.pt")
+        proc = _launch(_command(run_dir, total_frames, resume=True, seed=seed, model=model), log)
+        during = write_every > 0 and trial % write_every == write_every - 1
+        if during:
+            killed = _kill_during_write(proc, run_dir, timeout=kill_window[1] + 30)
+        else:
+            try:
+                proc.wait(timeout=rng.uniform(*kill_window))
+                killed = False
+            except subprocess.TimeoutExpired:
+                proc.send_signal(signal.SIGKILL)
+                proc.wait()
+                killed = True
+        if not killed:
+            if proc.returncode != 0:
+                report.problems.append(f"trial {trial}: the run exited with {proc.returncode} (see {log})")
+            progress(f"trial {trial}: the run finished before the kill")
+            break
+        report.trials += 1
+        report.kills_during_write += during
+        try:
+            frames = _checkpoint_frames(run_dir / "latest.pt")
+        except CheckpointError as err:
+            report.corrupt_checkpoints += 1
+            report.problems.append(f"trial {trial}: {err}")
+            break
+        if frames is None:
+            report.kills_before_first_checkpoint += 1
+        else:
+            report.resumed_from.append(frames)
+            if before is not None and frames < before:
+                report.problems.append(f"trial {trial}: the checkpoint went back from {before} to {frames} frames")
+            if first_copy is None and frames > 0:
+                first_copy = out / f"first_kill_{frames}.pt"
+                shutil.copy2(run_dir / "latest.pt", first_copy)
+        progress(
+            f"trial {trial}: killed {'during a checkpoint write' if during else 'at a random time'}; "
+            f"latest.pt at {frames} frames"
+        )
+    final = _launch(_command(run_dir, total_frames, resume=True, seed=seed, model=model), log)
+    if final.wait() != 0:
+        report.problems.append(f"the final resume exited with {final.returncode} (see {log})")
+    report.final_frames = _checkpoint_frames(run_dir / "latest.pt") or 0
+    if report.final_frames != total_frames:
+        report.problems.append(f"the run ended at {report.final_frames} frames, not {total_frames}")
+    _csv_check(run_dir, report)
+    if compare:
+        final = load_checkpoint(run_dir / "latest.pt", kind=CHECKPOINT_KIND)
+        reference = _reference(out / "uninterrupted_full", total_frames, seed, model, log, report)
+        if reference is not None:
+            report.max_weight_difference_after_resumes = _max_difference(final, reference)
+        if first_copy is not None:
+            frames = int(first_copy.stem.rsplit("_", 1)[1])
+            reference = _reference(out / "uninterrupted_first", frames, seed, model, log, report)
+            if reference is not None:
+                report.compared_at_frames = frames
+                report.max_weight_difference = _max_difference(
+                    load_checkpoint(first_copy, kind=CHECKPOINT_KIND), reference
+                )
+    report.seconds = time.monotonic() - start
+    return report
