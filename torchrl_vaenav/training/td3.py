@@ -31,6 +31,7 @@ from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, save_che
 from torchrl_vaenav.config import TrainConfig, validate
 from torchrl_vaenav.envs import CorridorEnv
 from torchrl_vaenav.evaluation import fly_policy, summarise
+from torchrl_vaenav.evaluation.records import records_to_json
 from torchrl_vaenav.models import ConvVAE, make_agent, make_exploration, model_spec
 from torchrl_vaenav.objectives import VAELoss
 from torchrl_vaenav.training.logging import RunLogger
@@ -170,6 +171,7 @@ class Trainer:
         self.history: dict[str, list] = {"flight_reward": [], "flight_distance": [], "eval": []}
         self.last_eval = self.best_eval = None
         self.eval_env = None
+        self.last_records: list = []
         # resume=true continues latest.pt; without one (killed before its first checkpoint) the run starts
         # from scratch and drops the partial logs of the attempt before
         resume_step = None
@@ -287,6 +289,7 @@ class Trainer:
             self.eval_env = make_env(self.cfg, self.vae, seed=self.cfg.eval.seed)
         seeds = range(self.cfg.eval.seed, self.cfg.eval.seed + flights)
         records = fly_policy(self.eval_env, self.actor, seeds, progress=False)
+        self.last_records = records
         summary = summarise(records, len(records[0].layout))
         self.timing.eval += time.perf_counter() - t0
         return summary
@@ -467,7 +470,15 @@ def train(cfg: TrainConfig) -> TrainResult:
         result = trainer.run()
         if cfg.eval.final_flights and not result.interrupted:
             final = trainer.evaluate(cfg.eval.final_flights)
-            (Path(cfg.output_dir) / "final_eval.json").write_text(json.dumps(final, indent=2))
+            out = Path(cfg.output_dir)
+            (out / "final_eval.json").write_text(json.dumps(final, indent=2))
+            # every flight's record, as recipes/evaluate.py writes them: a sweep's runs go straight into
+            # recipes/report.py --collect
+            layout = cfg.env.layout if isinstance(cfg.env.layout, str) else "-".join(map(str, cfg.env.layout))
+            (out / "eval").mkdir(exist_ok=True)
+            (out / "eval" / f"{layout}.records.json").write_text(
+                records_to_json({cfg.model.name: trainer.last_records})
+            )
             result.last_eval = final
     finally:
         trainer.close()
