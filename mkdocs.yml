@@ -21,6 +21,8 @@ nav:
   - Results: results.md
   - Benchmarks: benchmarks.md
   - Scaling out: scaling.md
+  - Flying it (export, Pilot): deploy.md
+  - Reliability: reliability.md
   - API reference: api.md
 markdown_extensions:
   - tables

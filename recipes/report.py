@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -95,7 +96,37 @@ def _bars(groups) -> list[str]:
     return [*lines, ""]
 
 
-def write_report(study: Path, out: Path, img: Path) -> Path:
+def _options_table(options: Path) -> list[str]:
+    """The stale-latent and exploration options on stm (results/options/*: 8,000-frame runs, one seed)."""
+    rows = []
+    for run in sorted(p for p in options.iterdir() if (p / "final_eval.json").is_file()):
+        cfg = json.loads((run / "config.json").read_text())
+        final = json.loads((run / "final_eval.json").read_text())
+        summary = json.loads((run / "summary.json").read_text())
+        v, col = cfg["vae"], cfg["collector"]
+        rows.append(
+            f"| {run.name} | {v['warmup_updates']} | {v['freeze_after'] or '-'} | {v['refresh_every'] or '-'} "
+            f"| {col['exploration']} {col['exploration_scale']} | {cfg['collector']['total_frames']} "
+            f"| {final['average_distance_m']:.1f} | {100 * final['average_avoidance_rate']:.1f}% | {final['flights']} "
+            f"| {summary['counters']['vae_updates']} | {summary['timing']['refresh']:.1f} |"
+        )
+    if not rows:
+        return []
+    return [
+        "## Stale latents and exploration (stm, one seed, 8,000 frames)",
+        "",
+        "From `results/options/` (the commands are in docs/training.md). Too short and too few seeds to rank the "
+        "stale-latent options; the exploration noise is the one lever that separated.",
+        "",
+        "| run | VAE warm-up updates | freeze after | refresh every | exploration | frames | distance (m) "
+        "| Eq. 2 | flights | VAE updates | refresh time (s) |",
+        "|---" * 11 + "|",
+        *rows,
+        "",
+    ]
+
+
+def write_report(study: Path, out: Path, img: Path, options: Path | None = None) -> Path:
     runs = load_study(study)
     if not runs:
         raise FileNotFoundError(f"{study} holds no runs; run scripts/study.sh and --collect first")
@@ -172,6 +203,8 @@ def write_report(study: Path, out: Path, img: Path) -> Path:
             "![depth vs avoidance](img/results_depth_vs_avoidance.png)",
             "",
         ]
+    if options is not None and options.is_dir():
+        lines += _options_table(options)
     discussion = study / "discussion.md"
     if discussion.is_file():
         lines += [discussion.read_text().strip(), ""]
@@ -185,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--study", type=Path, default=Path("results/study"))
     parser.add_argument("--out", type=Path, default=Path("docs/results.md"))
     parser.add_argument("--img", type=Path, default=Path("docs/img"))
+    parser.add_argument("--options", type=Path, default=Path("results/options"), help="stale-latent option runs")
     parser.add_argument("-d", "--depth-frames", type=int, default=600, help="frames for the depth error (0: skip)")
     args = parser.parse_args(argv)
     if args.depth_frames < 0:
@@ -194,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
             if not args.collect.is_dir():
                 parser.error(f"--collect: {args.collect} is not a folder")
             _collect(args.collect, args.study, args.depth_frames)
-        path = write_report(args.study, args.out, args.img)
+        path = write_report(args.study, args.out, args.img, args.options)
     except (FileNotFoundError, ValueError, KeyError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -28,6 +28,8 @@ def main(argv: list[str] | None = None) -> None:
     pi.add_argument("--ticks", type=int, default=1000, help="control ticks timed per backend")
     pi.add_argument("--threads", type=int, default=1, help="intra-op threads of torch and onnxruntime")
     args = parser.parse_args(argv)
+    import torchrl  # noqa: F401  (torchrl sets its logger's level on import: import first, then quieten it)
+
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # keep stdout pure JSON
     if args.what == "env":
         from torchrl_vaenav.bench.env import run

@@ -28,6 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     soak.add_argument("--capacity", type=int, default=5000)
     sub.add_parser("parallel", help="a ParallelEnv worker killed mid-run")
     args = parser.parse_args(argv)
+    import torchrl  # noqa: F401  (torchrl sets its logger's level on import: import first, then quieten it)
+
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     if args.what == "kill":
         from torchrl_vaenav.reliability.kill import run
