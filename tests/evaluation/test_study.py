@@ -83,7 +83,7 @@ def test_report_recipe_end_to_end(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     text = out.read_text()
     assert "## Train corridor (Tables 5-8)" in text and "## Rearranged corridor" in text
-    assert "| reference | - | 36.0 | 36.0 (1 seed) |" in text
+    assert "| reference | - | 36.0 | 36.0 [36.0, 36.0] (1 seed; CI over flights) |" in text
     assert "| stm | 2 | 22.0, 13.0 |" in text and "| 22.6 m / 86.4% |" in text
     assert "missed by" in text and "the paper's order stm > single holds" in text
     assert text.rstrip().endswith("Hand-written.")

@@ -21,7 +21,7 @@ import numpy as np
 from torchrl_vaenav import hardware
 from torchrl_vaenav.evaluation.metrics import summarise
 from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json
-from torchrl_vaenav.evaluation.stats import seed_aggregate
+from torchrl_vaenav.evaluation.stats import flight_intervals, seed_aggregate
 
 N_OBSTACLES = 9
 REFERENCE = "reference"
@@ -161,10 +161,19 @@ def run_summary(run: StudyRun, family: str) -> dict | None:
     return out
 
 
-def _fmt_interval(agg, scale=1.0, digits=1, unit=""):
+def _fmt_interval(agg, scale=1.0, digits=1, unit="", flights=None):
+    """IQM [95% CI over seeds]; with one seed, the point and (when given) its interval over flights."""
     if agg.seeds < 2:
+        if flights is not None:
+            return f"{flights.format(scale, digits, unit)} (1 seed; CI over flights)"
         return f"{scale * agg.iqm.point:.{digits}f}{unit} (1 seed)"
     return agg.iqm.format(scale, digits, unit)
+
+
+def _flight_ci(run: StudyRun, family: str) -> dict | None:
+    """Intervals over the flights of a run's one corridor of ``family`` (None for pooled random corridors)."""
+    stems = [s for s in run.evals if layout_family(s) == family]
+    return flight_intervals(run.evals[stems[0]], N_OBSTACLES) if len(stems) == 1 else None
 
 
 def summary_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
@@ -180,6 +189,7 @@ def summary_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
             continue
         dist = seed_aggregate([s["average_distance_m"] for _, s in rows])
         rate = seed_aggregate([s["average_avoidance_rate"] for _, s in rows])
+        ci = _flight_ci(rows[0][0], family) if len(rows) == 1 else None
         side = np.mean([100 * s["side_collisions"] / (s["flights"] / s["corridors"]) for _, s in rows])
         paper = "-"
         if family == "train" and group in PAPER_TRAIN:
@@ -187,10 +197,12 @@ def summary_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
         if family == "rearranged" and group == "stm":
             paper = f"about {100 * PAPER_REARRANGED_STM_RATE:.0f}%"
         seeds = "-" if group == REFERENCE else str(len(rows))
+        dist_iqm = _fmt_interval(dist, flights=ci and ci["average_distance_m"])
+        rate_iqm = _fmt_interval(rate, 100, unit="%", flights=ci and ci["average_avoidance_rate"])
         lines.append(
-            f"| {group} | {seeds} | {', '.join(f'{v:.1f}' for v in dist.values)} | {_fmt_interval(dist)} "
+            f"| {group} | {seeds} | {', '.join(f'{v:.1f}' for v in dist.values)} | {dist_iqm} "
             f"| {dist.mean.format() if dist.seeds > 1 else '-'} "
-            f"| {', '.join(f'{100 * v:.1f}%' for v in rate.values)} | {_fmt_interval(rate, 100, unit='%')} "
+            f"| {', '.join(f'{100 * v:.1f}%' for v in rate.values)} | {rate_iqm} "
             f"| {rate.mean.format(100, unit='%') if rate.seeds > 1 else '-'} | {side:.0f} | {paper} |"
         )
     return lines
