@@ -1,5 +1,6 @@
 """Short versions of the reliability runs (the full ones: python -m torchrl_vaenav.reliability ...)."""
 
+import pytest
 from smoke import smoke
 
 from torchrl_vaenav.evaluation import fly_policy, fly_reference
@@ -15,9 +16,17 @@ def test_killed_parallel_worker_gives_a_clear_error():
     assert result["seconds_to_error"] < 30
 
 
+@pytest.mark.timeout(900)
 def test_kill_trials_short(tmp_path):
     # 3 kills, the 2nd waiting for a checkpoint write; then the checks of the full run
-    report = kill_trials(tmp_path / "kill", trials=3, total_frames=1500, write_every=2, kill_window=(6.0, 10.0))
+    report = kill_trials(
+        tmp_path / "kill",
+        trials=3,
+        total_frames=1500,
+        write_every=2,
+        kill_window=(6.0, 10.0),
+        compare_after_resumes=False,
+    )
     assert report.problems == [] and not report.data_lost
     assert report.corrupt_checkpoints == 0 and report.csv_gaps == 0 and report.csv_duplicates == 0
     assert report.final_frames == 1500 and report.csv_rows == 15

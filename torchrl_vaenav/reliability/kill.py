@@ -139,10 +139,12 @@ def run(
     kill_window: tuple[float, float] = (5.0, 15.0),
     rng_seed: int = 0,
     compare: bool = True,
+    compare_after_resumes: bool = True,
     progress=print,
 ) -> KillReport:
     """Run the trials (see the module docstring). ``write_every``: every n-th kill waits for a checkpoint
-    write; the others land at a uniformly random time in ``kill_window`` seconds after launch."""
+    write; the others land at a uniformly random time in ``kill_window`` seconds after launch.
+    ``compare_after_resumes``: also train an uninterrupted run to the full budget and compare."""
     if trials < 1 or total_frames < 2 * FRAMES_PER_BATCH:
         raise ValueError(f"need trials >= 1 and total_frames >= {2 * FRAMES_PER_BATCH}, got {trials}, {total_frames}")
     out = Path(out)
@@ -202,9 +204,10 @@ def run(
     _csv_check(run_dir, report)
     if compare:
         final = load_checkpoint(run_dir / "latest.pt", kind=CHECKPOINT_KIND)
-        reference = _reference(out / "uninterrupted_full", total_frames, seed, model, log, report)
-        if reference is not None:
-            report.max_weight_difference_after_resumes = _max_difference(final, reference)
+        if compare_after_resumes:
+            reference = _reference(out / "uninterrupted_full", total_frames, seed, model, log, report)
+            if reference is not None:
+                report.max_weight_difference_after_resumes = _max_difference(final, reference)
         if first_copy is not None:
             frames = int(first_copy.stem.rsplit("_", 1)[1])
             reference = _reference(out / "uninterrupted_first", frames, seed, model, log, report)
