@@ -41,7 +41,7 @@ def main(cfg: DictConfig) -> None:
         sys.exit(2)
     try:
         result = train(config)
-    except (FileExistsError, CheckpointError) as err:
+    except (FileExistsError, CheckpointError, FloatingPointError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     c, t = result.counters, result.timing

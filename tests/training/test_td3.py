@@ -166,3 +166,23 @@ def test_wandb_offline_run_directory(tmp_path):
     train(cfg)
     runs = list((Path(cfg.output_dir) / "wandb").glob("offline-run-*"))
     assert len(runs) == 1 and list(runs[0].glob("*.wandb")), "a real offline run that `wandb sync` can upload"
+
+
+def test_non_finite_vae_updates_are_skipped_then_stop_training(tmp_path):
+    from torchrl_vaenav.training.td3 import MAX_SKIPPED_IN_A_ROW, Trainer
+
+    trainer = Trainer(smoke(tmp_path, "stm", **{"eval.final_flights": 0}))
+    try:
+        trainer.run()
+        before = {k: v.clone() for k, v in trainer.vae.state_dict().items()}
+        depth = trainer.buffer.storage._storage[keys.DEPTH]
+        depth.fill_(float("nan"))  # a poisoned batch: the loss is NaN
+        trainer._vae_update()
+        assert trainer.counters.vae_skipped == 1
+        for k, v in trainer.vae.state_dict().items():
+            assert torch.equal(v, before[k]), k  # the weights did not take the NaN step
+        with pytest.raises(FloatingPointError, match=f"not finite for {MAX_SKIPPED_IN_A_ROW} updates in a row"):
+            for _ in range(MAX_SKIPPED_IN_A_ROW):
+                trainer._vae_update()
+    finally:
+        trainer.close()

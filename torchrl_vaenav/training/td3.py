@@ -40,6 +40,7 @@ from torchrl_vaenav.transforms import make_transforms
 
 CHECKPOINT_KIND = "td3-agent"
 POLICY_DELAY = 2  # critic updates per actor (and target) update, as in TD3
+MAX_SKIPPED_IN_A_ROW = 50  # non-finite VAE updates in a row before training stops with an error
 EPISODE_REWARD = "episode_reward"
 
 
@@ -96,6 +97,7 @@ class Counters:
     vae_warm: bool = False
     best_eval: float = -math.inf
     train_seconds: float = 0.0
+    vae_skipped: int = 0  # VAE updates skipped because the loss or a gradient was not finite
 
 
 @dataclass
@@ -172,6 +174,7 @@ class Trainer:
         self.last_eval = self.best_eval = None
         self.eval_env = None
         self.last_records: list = []
+        self._vae_skipped_in_a_row = 0
         # resume=true continues latest.pt; without one (killed before its first checkpoint) the run starts
         # from scratch and drops the partial logs of the attempt before
         resume_step = None
@@ -252,7 +255,21 @@ class Trainer:
         out = self.vae_loss(sample)
         self.vae_opt.zero_grad()
         out["loss"].backward()
-        self.vae_opt.step()
+        # a non-finite loss or gradient would turn every weight into NaN (and, through the latents, every
+        # action): such an update is skipped and counted; many in a row mean the VAE diverged
+        norm = torch.nn.utils.clip_grad_norm_(self.vae.parameters(), max_norm=math.inf)
+        if not (torch.isfinite(out["loss"]) and torch.isfinite(norm)):
+            self.vae_opt.zero_grad()
+            self.counters.vae_skipped += 1
+            self._vae_skipped_in_a_row += 1
+            if self._vae_skipped_in_a_row >= MAX_SKIPPED_IN_A_ROW:
+                raise FloatingPointError(
+                    f"the VAE loss or its gradient was not finite for {MAX_SKIPPED_IN_A_ROW} updates in a row "
+                    f"(at {self.counters.frames} frames): the VAE diverged; try a lower vae.lr or vae.beta"
+                )
+        else:
+            self.vae_opt.step()
+            self._vae_skipped_in_a_row = 0
         self.counters.vae_updates += 1
         return {f"vae_{k}": v.item() for k, v in out.items()}
 
