@@ -27,6 +27,7 @@ from torchrl_vaenav.evaluation.study import (
     load_study,
     obstacle_table,
     run_summary,
+    side_table,
     summary_table,
 )
 
@@ -141,12 +142,14 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None)
         "`bash scripts/study.sh` and collected with `python recipes/report.py --collect runs/study`. "
         "Every evaluation: 100 deterministic test flights per corridor, start jitter seeds 20000-20099 "
         "(`python recipes/evaluate.py RUN/latest.pt --layout L --flights 100`). Intervals: 95% stratified "
-        "bootstrap over seeds (rliable); IQM = interquartile mean. With one seed there is no interval.",
+        "bootstrap over seeds (rliable); IQM = interquartile mean. A model with one seed shows its interval over "
+        "the flights instead (marked). Held-out random corridors: the mean over the corridors evaluated.",
         "",
         "Runs and the hardware that trained them:",
         "",
-        "| run | model | frames | training time | hardware |",
-        "|---|---|---|---|---|",
+        "| run | model | frames | training time (wall clock; the machine was shared with other work) "
+        "| VAE updates skipped (non-finite) | hardware |",
+        "|---|---|---|---|---|---|",
     ]
     for run in runs:
         if run.group == REFERENCE:
@@ -154,7 +157,7 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None)
         c = run.summary.get("counters", {})
         lines.append(
             f"| {run.name} | {run.model} | {c.get('frames', '?')} | {c.get('train_seconds', 0) / 60:.1f} min "
-            f"| {run.hardware} |"
+            f"| {c.get('vae_skipped', 'not counted')} | {run.hardware} |"
         )
     lines += [""]
     lines += _bars(groups)
@@ -175,8 +178,10 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None)
     lines += [
         "## Side collisions (Table 10)",
         "",
-        "The column *side collisions / 100 flights* above: flights that ended hitting an obstacle with no obstacle "
-        "pixel nearer than 1 m in the camera frame (section 4.7), mean over seeds.",
+        "Flights of 100 that ended hitting an obstacle with no obstacle pixel nearer than 1 m in the camera frame "
+        "(section 4.7), and all collisions, mean over seeds (random: over corridors too).",
+        "",
+        *side_table(groups, [f for f, _ in families]),
         "",
     ]
     if trained:
@@ -195,8 +200,10 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None)
         lines += [
             "Depth error: mean absolute error (m) of each run's final VAE on 600 noisy scripted frames of the train "
             "corridor within 4 m of the obstacle (`collect_frames(600, seed=123)`); R_n from the same run's train "
-            f"evaluation. Spearman's rank correlation over (run, obstacle) pairs: "
-            f"{'n/a' if rho is None else f'{rho:.2f}'} (negative: worse depth, more hits).",
+            f"evaluation, for the obstacles that at least one test flight reached. Spearman's rank correlation over "
+            f"(run, obstacle) pairs: {'n/a' if rho is None else f'{rho:.2f}'} (negative: worse depth, more hits). "
+            "Causality runs both ways: an obstacle that training flights rarely reached is also one the VAE "
+            "saw little of.",
             "",
             *table,
             "",

@@ -208,6 +208,24 @@ def summary_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
     return lines
 
 
+def side_table(groups: dict[str, list[StudyRun]], families: Sequence[str]) -> list[str]:
+    """Table 10: side collisions and all collisions per 100 flights, per model and layout family."""
+    lines = ["| model | " + " | ".join(f"{f}: side / all collisions" for f in families) + " |"]
+    lines.append("|---" * (len(families) + 1) + "|")
+    for group, runs in groups.items():
+        cells = []
+        for family in families:
+            side, hits = [], []
+            for run in runs:
+                for stem, records in run.evals.items():
+                    if layout_family(stem) == family:
+                        side.append(100 * sum(r.side_collision for r in records) / len(records))
+                        hits.append(100 * sum(r.collided_obstacle != -1 for r in records) / len(records))
+            cells.append(f"{np.mean(side):.0f} / {np.mean(hits):.0f}" if side else "-")
+        lines.append(f"| {group} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def obstacle_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
     """Tables 5-9: per obstacle in flight order, times avoided and avoidance rate, averaged over seeds."""
     orders, cells = set(), {}
@@ -229,7 +247,8 @@ def obstacle_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
 
 def depth_vs_avoidance(groups: dict[str, list[StudyRun]], path: Path | None = None) -> tuple[list[str], float | None]:
     """Per obstacle of the train corridor: the VAE's depth error against the avoidance rate R_n of the same
-    run; the lines of a table, and Spearman's rank correlation over every (run, obstacle) pair."""
+    run; the lines of a table, and Spearman's rank correlation over every (run, obstacle) pair whose obstacle
+    some test flight reached."""
     import scipy.stats
 
     pairs = []  # (group, obstacle, depth error, rate)
@@ -238,8 +257,10 @@ def depth_vs_avoidance(groups: dict[str, list[StudyRun]], path: Path | None = No
             s = run_summary(run, "train")
             if not run.depth or s is None or "order" not in s:
                 continue
-            for obstacle, rate in zip(s["order"], s["avoidance_rates"], strict=True):
-                if obstacle in run.depth:
+            reached = [s["flights"], *s["times_avoided"][:-1]]
+            for obstacle, rate, n in zip(s["order"], s["avoidance_rates"], reached, strict=True):
+                # an obstacle no test flight reached has no avoidance rate to compare (R_n = 0 by convention)
+                if obstacle in run.depth and n > 0:
                     pairs.append((group, obstacle, run.depth[obstacle], rate))
     if not pairs:
         return [], None
