@@ -140,8 +140,11 @@ def groups_of(runs: Sequence[StudyRun]) -> dict[str, list[StudyRun]]:
 
 
 def layout_family(stem: str) -> str:
-    """``random-1001`` -> ``random``: held-out random corridors are pooled per run."""
-    return stem.split("-")[0] if stem.startswith("random-") else stem
+    """``random-1001`` -> ``random``: held-out random corridors (one fixed corridor each) are pooled per run.
+    ``random`` alone (a training run's final evaluation, a new corridor every flight) is kept apart."""
+    if stem.startswith("random-"):
+        return "random"
+    return "random-every-flight" if stem == "random" else stem
 
 
 def run_summary(run: StudyRun, family: str) -> dict | None:
