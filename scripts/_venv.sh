@@ -13,11 +13,11 @@ if [ ! -x "$VENV/bin/python" ]; then
   echo "creating $VENV" >&2
   "$PY" -m venv "$VENV"
 fi
-STAMP="$(sha256sum "$ROOT/pyproject.toml" | cut -d' ' -f1)-${EXTRAS:-dev}"
+STAMP="$(sha256sum "$ROOT/pyproject.toml" | cut -d' ' -f1)-${EXTRAS:-dev,docs,notebooks}"
 if [ "$(cat "$VENV/.stamp" 2>/dev/null)" != "$STAMP" ]; then
-  echo "installing torchrl_vaenav[${EXTRAS:-dev}] into $VENV (first time: a few minutes)" >&2
+  echo "installing torchrl_vaenav[${EXTRAS:-dev,docs,notebooks}] into $VENV (first time: a few minutes)" >&2
   "$VENV/bin/python" -m pip install --quiet --upgrade pip 2>&1 | grep -v "^WARNING: Location" >&2 || true
-  "$VENV/bin/python" -m pip install --quiet -e "$ROOT[${EXTRAS:-dev}]" 2>&1 | grep -v "^WARNING: Location" >&2 || true
+  "$VENV/bin/python" -m pip install --quiet -e "$ROOT[${EXTRAS:-dev,docs,notebooks}]" 2>&1 | grep -v "^WARNING: Location" >&2 || true
   "$VENV/bin/python" -c "import torchrl_vaenav, torchrl, pybullet" || { echo "install failed" >&2; exit 1; }
   echo "$STAMP" > "$VENV/.stamp"
 fi

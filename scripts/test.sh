@@ -1,7 +1,6 @@
 #!/usr/bin/env bash
 # The test suite: lint, pytest (the unit tests, then the notebooks at small budgets), and the strict docs
 # build. Extra arguments go to the unit-test pytest call (e.g. `bash scripts/test.sh -k metrics`).
-EXTRAS="${EXTRAS:-dev,docs,notebooks}"
 source "$(dirname "${BASH_SOURCE[0]}")/_venv.sh"
 ruff check .
 ruff format --check . || { echo "run 'ruff format .' to fix the formatting above" >&2; exit 1; }

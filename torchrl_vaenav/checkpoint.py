@@ -22,6 +22,24 @@ class CheckpointError(ValueError):
     """A checkpoint file is missing, corrupt, truncated, foreign or of another model."""
 
 
+def atomic_write(path: str | os.PathLike, write) -> Path:
+    """Write a file atomically with a writer that takes a path: ``write(tmp)`` writes a temporary file
+    beside ``path`` (same suffix, for writers that check it), which is fsynced and renamed over ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}")
+    os.close(fd)
+    try:
+        write(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
 def save_checkpoint(path: str | os.PathLike, payload: dict, *, kind: str) -> Path:
     """Write ``payload`` (tensors and plain data) to ``path`` atomically, tagged with ``kind``."""
     path = Path(path)

@@ -15,31 +15,16 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import os
-import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from torchrl_vaenav.checkpoint import atomic_write
 from torchrl_vaenav.deploy.graph import IMU_SIZE, PilotSpec, PolicyGraph, policy_graph
 
 META_KEY = "torchrl_vaenav.pilot"
-
-
-def _atomic(path: Path, write) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return path
 
 
 def _graph(source) -> PolicyGraph:
@@ -68,7 +53,7 @@ def export_onnx(source, path: str | Path) -> Path:
     proto = program.model_proto
     entry = proto.metadata_props.add()
     entry.key, entry.value = META_KEY, json.dumps(spec.to_dict())
-    return _atomic(path, lambda tmp: onnx.save(proto, tmp))
+    return atomic_write(path, lambda tmp: onnx.save(proto, tmp))
 
 
 def export_program(source, path: str | Path) -> Path:
@@ -79,7 +64,7 @@ def export_program(source, path: str | Path) -> Path:
     extra = {"pilot.json": json.dumps(graph.spec.to_dict())}
     with warnings.catch_warnings():  # "no complete tensor found": the weights are on the CPU
         warnings.simplefilter("ignore", UserWarning)
-        return _atomic(path, lambda tmp: torch.export.save(program, tmp, extra_files=extra))
+        return atomic_write(path, lambda tmp: torch.export.save(program, tmp, extra_files=extra))
 
 
 class Pilot:

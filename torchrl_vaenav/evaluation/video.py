@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from torchrl_vaenav import keys
+from torchrl_vaenav.checkpoint import atomic_write
 
 PANEL_H = 144  # every panel is scaled to this height
 
@@ -108,10 +109,12 @@ def record_flight(
         env.close()
     images = [Image.fromarray(f) for f in frames]
     duration = 1000.0 / (fps or base.config.control_hz)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".gif.tmp")
-    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0)
-    tmp.replace(path)
+    atomic_write(
+        path,
+        lambda tmp: images[0].save(
+            tmp, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0
+        ),
+    )
     events = {k: last[k].item() for k in (keys.DISTANCE, keys.OBSTACLES_PASSED, keys.SIDE_COLLISION, keys.SUCCESS)}
     events[keys.COLLIDED_OBSTACLE] = int(last[keys.COLLIDED_OBSTACLE].item())
     return {**events, "frames": len(frames), "path": str(path)}

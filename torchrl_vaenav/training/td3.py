@@ -257,7 +257,7 @@ class Trainer:
         out["loss"].backward()
         # a non-finite loss or gradient would turn every weight into NaN (and, through the latents, every
         # action): such an update is skipped and counted; many in a row mean the VAE diverged
-        norm = torch.nn.utils.clip_grad_norm_(self.vae.parameters(), max_norm=math.inf)
+        norm = torch.nn.utils.get_total_norm([p.grad for p in self.vae.parameters() if p.grad is not None])
         if not (torch.isfinite(out["loss"]) and torch.isfinite(norm)):
             self.vae_opt.zero_grad()
             self.counters.vae_skipped += 1
