@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# The reproduction study's runs, one after another, each resumable: stop it at any point and start it
+# again; a finished run (result.json present) is skipped, an interrupted one resumes from latest.pt.
+# Then every finished run is flown 100 times on the train and the rearranged layout.
+#
+#   bash scripts/study.sh                       # the runs listed below
+#   STUDY_EVAL=0 bash scripts/study.sh         # train only
+#   STUDY_RUNS="stm:0 single:1" bash scripts/study.sh
+#   STUDY_EXTRA="collector.exploration=ou collector.exploration_scale=0.3" STUDY_TAG=ou bash scripts/study.sh
+#
+# Runs land in runs/study/<model><tag>__<seed>; evaluations in runs/study/<...>/eval/. `python recipes/report.py`
+# copies the small artifacts to results/study/ and writes docs/results.md.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/_venv.sh
+
+RUNS=${STUDY_RUNS:-"single:0 continuous:0 stm:1 stm:2 single:1 continuous:1 single:2 continuous:2"}
+TAG=${STUDY_TAG:-}
+EXTRA=${STUDY_EXTRA:-}
+FLIGHTS=${STUDY_FLIGHTS:-100}
+
+for run in $RUNS; do
+    model=${run%%:*}
+    seed=${run##*:}
+    dir="runs/study/${model}${TAG:+_$TAG}__${seed}"
+    if [[ ! -f "$dir/result.json" ]]; then
+        echo "== train $dir"
+        # resume=true continues latest.pt when there is one, and starts from scratch when there is not
+        # shellcheck disable=SC2086
+        python recipes/train.py model="$model" seed="$seed" output_dir="$dir" resume=true progress=false $EXTRA \
+            || { echo "!! $dir did not finish"; continue; }
+    fi
+    [[ ${STUDY_EVAL:-1} == 1 ]] || continue
+    for layout in train rearranged; do
+        if [[ ! -f "$dir/eval/$layout.csv" ]]; then
+            echo "== evaluate $dir on $layout"
+            python recipes/evaluate.py "$dir/latest.pt" --layout "$layout" --flights "$FLIGHTS" --out "$dir/eval" \
+                || echo "!! evaluation of $dir on $layout failed"
+        fi
+    done
+done
