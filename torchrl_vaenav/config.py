@@ -54,6 +54,9 @@ class CollectorConfig:
     init_random_frames: int = 3_000
     exploration: str = "gaussian"
     exploration_scale: float = 0.2
+    num_workers: int = 1  # envs collecting at once (frames_per_batch is split between them)
+    backend: str = "local"  # local: TorchRL batched env in this process's collector; ray: RayCollector
+    encode: str = "main"  # local backend: VAE encode in the main process (main) or in each worker (worker)
 
 
 @dataclass
@@ -137,6 +140,16 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             _positive(f"vae.{name}", getattr(cfg.vae, name), integer=True)
     for name in ("total_frames", "frames_per_batch"):
         _positive(f"collector.{name}", getattr(cfg.collector, name), integer=True)
+    _positive("collector.num_workers", cfg.collector.num_workers, integer=True)
+    if cfg.collector.frames_per_batch % cfg.collector.num_workers:
+        raise ValueError(
+            f"collector.frames_per_batch ({cfg.collector.frames_per_batch}) must be a multiple of "
+            f"collector.num_workers ({cfg.collector.num_workers})"
+        )
+    if cfg.collector.backend not in ("local", "ray"):
+        raise ValueError(f"collector.backend: unknown {cfg.collector.backend!r}; accepted: ['local', 'ray']")
+    if cfg.collector.encode not in ("main", "worker"):
+        raise ValueError(f"collector.encode: unknown {cfg.collector.encode!r}; accepted: ['main', 'worker']")
     _positive("collector.init_random_frames", cfg.collector.init_random_frames, integer=True, allow_zero=True)
     _positive("collector.exploration_scale", cfg.collector.exploration_scale, allow_zero=True)
     if cfg.collector.exploration not in EXPLORATIONS:

@@ -31,6 +31,9 @@ collector:
   frames_per_batch: 200
   exploration: gaussian
   exploration_scale: 0.2
+  num_workers: 1  # envs collecting at once; frames_per_batch is split between them
+  backend: local  # local (TorchRL ParallelEnv) or ray (TorchRL RayCollector, needs the cluster extra)
+  encode: main  # local backend: VAE encode in the main process (main) or in each worker (worker)
 
 replay_buffer:
   capacity: 50000

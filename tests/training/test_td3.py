@@ -85,7 +85,7 @@ def test_refresh_states_matches_a_fresh_encoding(tmp_path, model):
     data = env.rollout(30, break_when_any_done=False)
     env.close()
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(64), batch_size=4)
-    buffer.extend(data.select(*buffer_keys(model)))
+    buffer.extend(data.select(*buffer_keys(model), strict=False))  # one env: no "worker" entry
     with torch.no_grad():
         for p in vae.encoder.parameters():
             p.mul_(1.5)  # the encoder moved on: stored states are stale

@@ -1,4 +1,4 @@
-"""``python -m torchrl_vaenav.bench {env,vae,train,pilot} ...``: benchmarks that print JSON."""
+"""``python -m torchrl_vaenav.bench {env,vae,train,collect,pilot} ...``: benchmarks that print JSON."""
 
 from __future__ import annotations
 
@@ -23,6 +23,12 @@ def main(argv: list[str] | None = None) -> None:
     tr.add_argument("--frames", type=int, default=1000, help="frames collected after the random ones, with updates")
     tr.add_argument("--init", type=int, default=500, help="random initial frames (no updates)")
     tr.add_argument("--utd-ratio", type=float, default=1.0, help="TD3 updates per frame")
+    co = sub.add_parser("collect", help="collection frames/s: 1 env, N batched envs (encode in main/worker), Ray")
+    co.add_argument("--model", default="stm", help="single, continuous, stm or mobilenet")
+    co.add_argument("--frames", type=int, default=1000, help="frames timed per measurement (after one warm-up batch)")
+    co.add_argument("--workers", type=int, default=2, help="envs collecting at once")
+    co.add_argument("--repeats", type=int, default=3, help="measurements per setting (the median is printed)")
+    co.add_argument("--ray", action="store_true", help="also measure TorchRL's RayCollector (local cluster)")
     pi = sub.add_parser("pilot", help="Pilot decision latency per tick: torch, onnxruntime, torch.export")
     pi.add_argument("--checkpoint", required=True, help="a training checkpoint (latest.pt or best.pt)")
     pi.add_argument("--ticks", type=int, default=1000, help="control ticks timed per backend")
@@ -50,6 +56,12 @@ def main(argv: list[str] | None = None) -> None:
         if args.frames < 1 or args.init < 128 or args.utd_ratio <= 0:
             parser.error("--frames must be >= 1, --init >= 128 (one TD3 batch) and --utd-ratio > 0")
         result = run(model=args.model, frames=args.frames, init=args.init, utd_ratio=args.utd_ratio)
+    elif args.what == "collect":
+        from torchrl_vaenav.bench.collect import run
+
+        if args.frames < 1 or args.workers < 1 or args.repeats < 1:
+            parser.error("--frames, --workers and --repeats must be at least 1")
+        result = run(model=args.model, frames=args.frames, workers=args.workers, repeats=args.repeats, ray=args.ray)
     elif args.what == "pilot":
         from torchrl_vaenav.bench.pilot import run
 

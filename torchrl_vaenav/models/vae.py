@@ -58,7 +58,15 @@ def _conv_out(n: int, k: int = 4, s: int = 2) -> int:
     return (n - k) // s + 1
 
 
-class Encoder(nn.Module):
+class _MemoryFormat:
+    channels_last: bool
+
+    @property
+    def memory_format(self) -> torch.memory_format:
+        return torch.channels_last if self.channels_last else torch.contiguous_format
+
+
+class Encoder(_MemoryFormat, nn.Module):
     """RGB ``[..., 3, 72, 178]`` -> ``(mean, log_variance)``, each ``[..., latent_dim]``."""
 
     def __init__(self, latent_dim: int, channels: Sequence[int], image_shape: tuple[int, int, int]) -> None:
@@ -73,7 +81,7 @@ class Encoder(nn.Module):
         self.convs = nn.Sequential(*layers)
         self.image_shape = image_shape
         self.latent_dim = latent_dim
-        self.memory_format = torch.channels_last
+        self.channels_last = True  # a bool, not a torch.memory_format: Ray's pickler cannot send those
         self.mean = nn.Linear(c_in * h * w, latent_dim)
         self.log_variance = nn.Linear(c_in * h * w, latent_dim)
 
@@ -85,7 +93,7 @@ class Encoder(nn.Module):
         return self.mean(h).reshape(*batch, -1), self.log_variance(h).reshape(*batch, -1)
 
 
-class Decoder(nn.Module):
+class Decoder(_MemoryFormat, nn.Module):
     """Latent ``[..., latent_dim]`` -> normalised depth ``[..., 1, 72, 178]`` in [0, 1]."""
 
     def __init__(self, latent_dim: int, channels: Sequence[int]) -> None:
@@ -93,7 +101,7 @@ class Decoder(nn.Module):
         if len(channels) != 3:
             raise ValueError(f"decoder_channels needs 3 widths (the 4th layer outputs depth), got {list(channels)}")
         self.latent_dim = latent_dim
-        self.memory_format = torch.channels_last
+        self.channels_last = True
         self.fc = nn.Linear(latent_dim, DECODER_SEED * 1 * 3)
         widths = [DECODER_SEED, *channels, 1]
         layers = []
@@ -158,9 +166,8 @@ class ConvVAE(nn.Module):
         }
         self.encoder = Encoder(latent_dim, encoder_channels, IMAGE_SHAPE)
         self.decoder = Decoder(latent_dim, decoder_channels)
-        fmt = torch.channels_last if channels_last else torch.contiguous_format
-        self.encoder.memory_format = self.decoder.memory_format = fmt
-        self.to(memory_format=fmt)
+        self.encoder.channels_last = self.decoder.channels_last = bool(channels_last)
+        self.to(memory_format=torch.channels_last if channels_last else torch.contiguous_format)
 
     def forward(self, pixels: torch.Tensor, *, sample: bool = True):
         """``pixels [..., 3, 72, 178]`` -> ``(depth [..., 1, 72, 178], mean, log_variance)``.

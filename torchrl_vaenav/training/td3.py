@@ -10,6 +10,7 @@ The env's ``VAEEncode`` holds the encoder being trained.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -19,10 +20,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose, InitTracker, RewardSum, TransformedEnv
-from torchrl.envs.utils import ExplorationType
 from torchrl.objectives import SoftUpdate, TD3Loss
 from tqdm.auto import tqdm
 
@@ -34,8 +33,9 @@ from torchrl_vaenav.evaluation import fly_policy, summarise
 from torchrl_vaenav.evaluation.records import records_to_json
 from torchrl_vaenav.models import ConvVAE, make_agent, make_exploration, model_spec
 from torchrl_vaenav.objectives import VAELoss
+from torchrl_vaenav.training.collection import WorkerCollection
 from torchrl_vaenav.training.logging import RunLogger
-from torchrl_vaenav.training.states import IS_INIT, refresh_states
+from torchrl_vaenav.training.states import IS_INIT, WORKER, refresh_states
 from torchrl_vaenav.transforms import make_transforms
 
 CHECKPOINT_KIND = "td3-agent"
@@ -44,14 +44,12 @@ MAX_SKIPPED_IN_A_ROW = 50  # non-finite VAE updates in a row before training sto
 EPISODE_REWARD = "episode_reward"
 
 
-def make_env(
-    cfg: TrainConfig, vae: ConvVAE | None, *, seed: int, layout=None, layout_seed: int | None = None
-) -> TransformedEnv:
-    """``CorridorEnv`` with the model's state construction, ``InitTracker`` and ``RewardSum``.
+def make_base_env(cfg: TrainConfig, seed: int, *, layout=None, layout_seed: int | None = None) -> CorridorEnv:
+    """The configured ``CorridorEnv``, without transforms.
 
     ``layout`` (and ``layout_seed`` for ``"random"``) override the configuration's layout.
     """
-    base = CorridorEnv(
+    return CorridorEnv(
         seed=seed,
         layout=cfg.env.layout if layout is None else layout,
         layout_seed=layout_seed,
@@ -60,8 +58,24 @@ def make_env(
         start_jitter=cfg.env.start_jitter,
         max_steps=cfg.env.max_steps,
     )
+
+
+def make_env(
+    cfg: TrainConfig, vae: ConvVAE | None, *, seed: int, layout=None, layout_seed: int | None = None
+) -> TransformedEnv:
+    """``CorridorEnv`` with the model's state construction, ``InitTracker`` and ``RewardSum``."""
+    base = make_base_env(cfg, seed, layout=layout, layout_seed=layout_seed)
+    return TransformedEnv(base, make_state_transforms(cfg, vae))
+
+
+def make_state_transforms(cfg: TrainConfig, vae: ConvVAE | None) -> Compose:
+    """The model's state construction followed by ``InitTracker`` and ``RewardSum``."""
     stack = make_transforms(cfg.model.name, vae, frames=cfg.model.frames)
-    return TransformedEnv(base, Compose(*stack, InitTracker(), RewardSum()))
+    return Compose(*stack, InitTracker(), RewardSum())
+
+
+def _make_env_for(cfg: TrainConfig, seed: int, vae: ConvVAE | None) -> TransformedEnv:
+    return make_env(cfg, vae, seed=seed)
 
 
 def loss_keys(model: str) -> list:
@@ -79,6 +93,7 @@ def buffer_keys(model: str) -> list:
         keys.IMU,
         keys.ACTION,
         IS_INIT,
+        WORKER,
         ("next", "reward"),
         ("next", "done"),
         ("next", "terminated"),
@@ -337,17 +352,8 @@ class Trainer:
         remaining = cfg.collector.total_frames - c.frames
         if remaining <= 0:
             return self._finish(interrupted=False)
-        fpb = cfg.collector.frames_per_batch
         init_random = cfg.collector.init_random_frames if c.frames == 0 else 0
-        collector = Collector(
-            self.env,
-            self.explore,
-            frames_per_batch=fpb,
-            total_frames=remaining,
-            init_random_frames=init_random,
-            exploration_type=ExplorationType.RANDOM,
-            auto_register_policy_transforms=False,
-        )
+        collector = self._collection(remaining, init_random)
         # updates start once the buffer holds the random initial frames (or, after a resume, as many
         # frames collected by the current policy)
         start_after = max(cfg.collector.init_random_frames, cfg.replay_buffer.batch_size, cfg.vae.batch_size)
@@ -372,6 +378,7 @@ class Trainer:
         try:
             for data in collector:
                 self.timing.collect += time.perf_counter() - t_collect
+                data[WORKER] = collector.worker_ids(data)
                 data = data.reshape(-1)
                 c.frames += data.numel()
                 bar.update(data.numel())
@@ -403,7 +410,7 @@ class Trainer:
                         losses.update(self._td3_update())
                         td3_credit -= 1
                     self.timing.td3 += time.perf_counter() - t0
-                    collector.update_policy_weights_()
+                    collector.update_weights()
                 if next_refresh is not None and c.frames >= next_refresh and self._vae_trainable():
                     self._refresh()
                     next_refresh += cfg.vae.refresh_every
@@ -429,6 +436,27 @@ class Trainer:
             collector.shutdown()
         self.save()
         return self._finish(interrupted=interrupted)
+
+    def _collection(self, total_frames: int, init_random_frames: int) -> WorkerCollection:
+        cc = self.cfg.collector
+        common = dict(
+            frames_per_batch=cc.frames_per_batch, total_frames=total_frames, init_random_frames=init_random_frames
+        )
+        if cc.num_workers == 1 and cc.backend == "local":
+            return WorkerCollection(self.explore, env=self.env, vae=self.vae, seeds=[self.cfg.seed], **common)
+        # one seed per worker, fresh after a resume (the workers' generators are not checkpointed)
+        seeds = np.random.SeedSequence([self.cfg.seed, self.counters.frames]).generate_state(cc.num_workers)
+        return WorkerCollection(
+            self.explore,
+            make_base_env=functools.partial(make_base_env, self.cfg),
+            make_env=functools.partial(_make_env_for, self.cfg),
+            transforms=functools.partial(make_state_transforms, self.cfg, self.vae),
+            vae=self.vae,
+            seeds=[int(s) for s in seeds],
+            backend=cc.backend,
+            encode=cc.encode,
+            **common,
+        )
 
     def _log_step(self, losses: dict, t_loop: float) -> None:
         c = self.counters
