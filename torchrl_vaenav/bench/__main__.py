@@ -23,6 +23,8 @@ def main(argv: list[str] | None = None) -> None:
     tr.add_argument("--frames", type=int, default=1000, help="frames collected after the random ones, with updates")
     tr.add_argument("--init", type=int, default=500, help="random initial frames (no updates)")
     tr.add_argument("--utd-ratio", type=float, default=1.0, help="TD3 updates per frame")
+    tr.add_argument("--workers", type=int, default=1, help="collector.num_workers")
+    tr.add_argument("--encode", default="main", choices=["main", "worker"], help="collector.encode")
     co = sub.add_parser("collect", help="collection frames/s: 1 env, N batched envs (encode in main/worker), Ray")
     co.add_argument("--model", default="stm", help="single, continuous, stm or mobilenet")
     co.add_argument("--frames", type=int, default=1000, help="frames timed per measurement (after one warm-up batch)")
@@ -53,9 +55,16 @@ def main(argv: list[str] | None = None) -> None:
     elif args.what == "train":
         from torchrl_vaenav.bench.train import run
 
-        if args.frames < 1 or args.init < 128 or args.utd_ratio <= 0:
-            parser.error("--frames must be >= 1, --init >= 128 (one TD3 batch) and --utd-ratio > 0")
-        result = run(model=args.model, frames=args.frames, init=args.init, utd_ratio=args.utd_ratio)
+        if args.frames < 1 or args.init < 128 or args.utd_ratio <= 0 or args.workers < 1:
+            parser.error("--frames must be >= 1, --init >= 128 (one TD3 batch), --utd-ratio > 0, --workers >= 1")
+        result = run(
+            model=args.model,
+            frames=args.frames,
+            init=args.init,
+            utd_ratio=args.utd_ratio,
+            workers=args.workers,
+            encode=args.encode,
+        )
     elif args.what == "collect":
         from torchrl_vaenav.bench.collect import run
 

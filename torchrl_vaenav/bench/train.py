@@ -38,7 +38,7 @@ def _collection_split(cfg: TrainConfig, vae, steps: int = 200) -> dict:
     }
 
 
-def run(*, model: str, frames: int, init: int, utd_ratio: float) -> dict:
+def run(*, model: str, frames: int, init: int, utd_ratio: float, workers: int = 1, encode: str = "main") -> dict:
     with tempfile.TemporaryDirectory() as out:
         cfg = TrainConfig()
         cfg.model.name = model
@@ -46,6 +46,8 @@ def run(*, model: str, frames: int, init: int, utd_ratio: float) -> dict:
         cfg.collector.init_random_frames = init
         cfg.collector.total_frames = init + frames
         cfg.optim.utd_ratio = utd_ratio
+        cfg.collector.num_workers, cfg.collector.encode = workers, encode
+        cfg.collector.frames_per_batch = 200 * workers if 200 % workers else 200
         cfg.vae.warmup_updates = 0
         cfg.eval.every_frames = 10**9
         cfg.eval.final_flights = 0
@@ -65,6 +67,8 @@ def run(*, model: str, frames: int, init: int, utd_ratio: float) -> dict:
         "td3_updates": c.td3_updates,
         "vae_updates": c.vae_updates,
         "utd_ratio": utd_ratio,
+        "num_workers": workers,
+        "encode": encode,
         "env_frames_per_s": round(c.frames / c.train_seconds, 1),
         "td3_updates_per_s": round(c.td3_updates / t.td3, 1) if t.td3 else None,
         "vae_updates_per_s": round(c.vae_updates / t.vae, 2) if t.vae else None,
