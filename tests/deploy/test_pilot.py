@@ -124,3 +124,20 @@ def test_export_recipe(exported, tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert (tmp_path / "pilot.onnx").is_file() and (tmp_path / "pilot.pt2").is_file()
     assert "onnx: max |action - torch| = " in out.stdout
+
+
+def test_mobilenet_exports_agree(tmp_path):
+    """The baseline exports too: MobileNetV2 (batch norm in eval mode) read from the raw frame."""
+    cfg = smoke(tmp_path, "mobilenet", **{"optim.utd_ratio": 0.02, "replay_buffer.batch_size": 4})
+    cfg.collector.total_frames = 200
+    train(cfg)
+    checkpoint = tmp_path / "mobilenet" / "latest.pt"
+    pilots = [
+        Pilot.from_checkpoint(checkpoint),
+        Pilot.from_onnx(export_onnx(checkpoint, tmp_path / "m.onnx")),
+        Pilot.from_program(export_program(checkpoint, tmp_path / "m.pt2")),
+    ]
+    for frame, imu in real_frames(4):
+        expected = pilots[0].act(frame, imu)
+        for p in pilots[1:]:
+            np.testing.assert_allclose(p.act(frame, imu), expected, atol=1e-4, rtol=0)
