@@ -7,7 +7,10 @@ them directly. :func:`validate` rejects impossible values with a message naming 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass, field
+
+import torch
 
 from torchrl_vaenav.models.factory import MODELS
 from torchrl_vaenav.sim.layouts import parse_order
@@ -107,6 +110,7 @@ class TrainConfig:
     resume: bool = False
     checkpoint_every: int = 5_000  # env frames
     progress: bool = True
+    device: str = "auto"  # where the networks and updates run: auto (cuda when available), cpu, cuda, cuda:N
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -121,6 +125,21 @@ def _positive(name: str, value, *, integer: bool = False, allow_zero: bool = Fal
         kind = "integer" if integer else "number"
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name} must be a finite {kind} {bound}, got {value!r}")
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` -> ``cuda`` when torch sees a GPU, else ``cpu``; ``cpu``, ``cuda`` and ``cuda:N`` as given."""
+    if not isinstance(name, str) or not re.fullmatch(r"auto|cpu|cuda(:\d+)?", name):
+        raise ValueError(f"device: unknown {name!r}; accepted: 'auto', 'cpu', 'cuda', 'cuda:N'")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"device={name!r}, but torch sees no CUDA device here; use device=cpu or device=auto")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ValueError(f"device={name!r}, but torch sees {torch.cuda.device_count()} CUDA device(s)")
+    return device
 
 
 def validate(cfg: TrainConfig) -> TrainConfig:
@@ -180,4 +199,12 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _positive("eval.flights", cfg.eval.flights, integer=True)
     _positive("eval.final_flights", cfg.eval.final_flights, integer=True, allow_zero=True)
     _positive("checkpoint_every", cfg.checkpoint_every, integer=True)
+    device = resolve_device(cfg.device)
+    workers_run_policy = cfg.collector.backend == "ray" or cfg.collector.encode == "worker"
+    if device.type != "cpu" and cfg.collector.num_workers > 1 and workers_run_policy:
+        raise ValueError(
+            f"device={cfg.device!r} ({device}) runs the policy in the main process: collector workers that run "
+            "the policy themselves (collector.encode=worker, collector.backend=ray) are CPU-only; "
+            "use collector.encode=main"
+        )
     return cfg

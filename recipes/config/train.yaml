@@ -10,6 +10,7 @@ output_dir: runs/${env.layout}__${model.name}__${seed}
 resume: false
 checkpoint_every: 5000
 progress: true
+device: auto  # networks and updates: auto (cuda when available), cpu, cuda, cuda:N; envs stay on the CPU
 
 env:
   layout: train

@@ -30,11 +30,30 @@ ROOT = Path(__file__).resolve().parents[2]
         ("collector.exploration", "eps", "collector.exploration: unknown 'eps'; accepted: \\['gaussian', 'ou'\\]"),
         ("optim.gamma", 1.0, "optim.gamma must lie in \\(0, 1\\)"),
         ("env.layout", "maze", "unknown layout 'maze'"),
+        ("device", "tpu", "device: unknown 'tpu'; accepted: 'auto', 'cpu', 'cuda', 'cuda:N'"),
     ],
 )
 def test_bad_configs(tmp_path, path, value, match):
     with pytest.raises(ValueError, match=match):
         validate(smoke(tmp_path, **{path: value}))
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a GPU is present")
+def test_cuda_requested_without_a_gpu(tmp_path):
+    with pytest.raises(ValueError, match="torch sees no CUDA device here; use device=cpu or device=auto"):
+        validate(smoke(tmp_path, device="cuda"))
+    assert Trainer(smoke(tmp_path, device="auto")).device == torch.device("cpu")
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_training_on_cuda(tmp_path):
+    cfg = smoke(tmp_path, "stm", device="cuda")
+    trainer = Trainer(cfg)
+    result = trainer.run()
+    trainer.close()
+    assert result.counters.frames == 300 and result.counters.td3_updates > 0
+    assert next(trainer.actor.parameters()).is_cuda and next(trainer.vae.parameters()).is_cuda
+    assert trainer.buffer.storage._storage[keys.PIXELS].device.type == "cpu"
 
 
 def test_training_updates_the_env_encoder_and_logs(tmp_path):

@@ -89,7 +89,8 @@ def fly_policy(env, policy, seeds: Iterable[int], *, progress: bool = True, desc
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for seed in tqdm(list(seeds), desc=desc, disable=not progress, leave=False):
             env.set_seed(seed)
-            rollout = env.rollout(cap, policy, break_when_any_done=True)
+            # a policy on a GPU gets each step's data moved to it and back
+            rollout = env.rollout(cap, policy, break_when_any_done=True, auto_cast_to_device=True)
             last = rollout[-1]["next"]
             records.append(
                 FlightRecord(

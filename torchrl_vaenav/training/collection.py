@@ -108,6 +108,7 @@ class WorkerCollection:
         vae: the VAE being trained (``None`` for models that read pixels).
         seeds: one env seed per worker.
         backend, encode: see the module docstring.
+        device: where ``policy`` lives (a GPU only with one env or ``encode="main"``).
         frames_per_batch, total_frames, init_random_frames: as TorchRL's ``Collector``.
         ray_init: keyword arguments of ``ray.init``. The Ray backend joins the cluster this process is
             already connected to, or the one ``RAY_ADDRESS`` names; otherwise it starts a local cluster
@@ -130,6 +131,7 @@ class WorkerCollection:
         total_frames: int,
         init_random_frames: int = 0,
         ray_init: dict | None = None,
+        device: torch.device | str = "cpu",
     ) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"collector.backend: unknown {backend!r}; accepted: {list(BACKENDS)}")
@@ -149,15 +151,20 @@ class WorkerCollection:
             exploration_type=ExplorationType.RANDOM,
         )
         self._started_ray = False
+        device = torch.device(device)
+        # a policy on a GPU in the main process: the collector moves each step's data there and back
+        on_device = {} if device.type == "cpu" else dict(policy_device=device, env_device="cpu", storing_device="cpu")
+        if device.type != "cpu" and (backend == "ray" or (encode == "worker" and n > 1)):
+            raise ValueError(f"collector workers that run the policy themselves are CPU-only, got device={device}")
         if backend == "local" and n == 1 and env is not None:
-            self.collector = Collector(env, policy, auto_register_policy_transforms=False, **common)
+            self.collector = Collector(env, policy, auto_register_policy_transforms=False, **common, **on_device)
             self._carrier = None
         elif backend == "local":
             if encode == "main" or vae is None:
                 env = TransformedEnv(
                     ParallelEnv(n, [EnvCreator(functools.partial(make_base_env, s)) for s in seeds]), transforms()
                 )
-                self.collector = Collector(env, policy, auto_register_policy_transforms=False, **common)
+                self.collector = Collector(env, policy, auto_register_policy_transforms=False, **common, **on_device)
                 self._carrier = None
             else:
                 self._carrier = PolicyWithEncoder(policy, vae.encoder)

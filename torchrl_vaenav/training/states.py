@@ -45,7 +45,10 @@ def refresh_states(
     first_of_env = torch.ones(n, dtype=torch.bool)
     first_of_env[1:] = worker[1:] != worker[:-1]
     pixels = data[keys.PIXELS]
-    latents = torch.cat([encoder(pixels[order[i : i + chunk]])[0] for i in range(0, n, chunk)])
+    device = next(encoder.parameters()).device
+    latents = torch.cat(
+        [encoder(pixels[order[i : i + chunk]].to(device))[0].to(pixels.device) for i in range(0, n, chunk)]
+    )
     feature = torch.cat([latents, data[keys.IMU][order]], dim=-1) if model == "stm" else latents
     if model == "single":
         state = feature

@@ -27,7 +27,7 @@ from tqdm.auto import tqdm
 
 from torchrl_vaenav import hardware, keys
 from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from torchrl_vaenav.config import TrainConfig, validate
+from torchrl_vaenav.config import TrainConfig, resolve_device, validate
 from torchrl_vaenav.envs import CorridorEnv
 from torchrl_vaenav.evaluation import fly_policy, summarise
 from torchrl_vaenav.evaluation.records import records_to_json
@@ -153,14 +153,20 @@ class Trainer:
         for stale in self.out.glob(".*.pt.*.tmp"):  # a checkpoint write that a kill interrupted
             stale.unlink()
         torch.manual_seed(cfg.seed)  # the env's simulator has its own generator, seeded below
-        self.vae = ConvVAE() if self.spec.uses_vae else None
+        self.device = resolve_device(cfg.device)  # networks and updates; envs and the buffer stay on the CPU
+        self.vae = ConvVAE().to(self.device) if self.spec.uses_vae else None
         self.env = make_env(cfg, self.vae, seed=cfg.seed)
         self.actor, self.qvalue = make_agent(cfg.model.name, self.env.action_spec, frames=cfg.model.frames)
         with torch.no_grad():
             self.actor(self.env.reset())  # materialise shapes
+        self.actor.to(self.device)
+        self.qvalue.to(self.device)
         self.explore = make_exploration(
-            self.actor, self.env.action_spec, kind=cfg.collector.exploration, scale=cfg.collector.exploration_scale
-        )
+            self.actor,
+            self.env.action_spec.to(self.device),
+            kind=cfg.collector.exploration,
+            scale=cfg.collector.exploration_scale,
+        ).to(self.device)
         o = cfg.optim
         self.loss = TD3Loss(
             self.actor,
@@ -172,11 +178,12 @@ class Trainer:
             loss_function="l2",
         )
         self.loss.make_value_estimator(gamma=o.gamma)
+        self.loss.to(self.device)
         self.target = SoftUpdate(self.loss, tau=o.tau)
         self.actor_opt = torch.optim.Adam(self.loss.actor_network_params.values(True, True), lr=o.actor_lr)
         self.critic_opt = torch.optim.Adam(self.loss.qvalue_network_params.values(True, True), lr=o.critic_lr)
         if self.vae is not None:
-            self.vae_loss = VAELoss(self.vae, beta=cfg.vae.beta, far=self.env.base_env.config.far)
+            self.vae_loss = VAELoss(self.vae, beta=cfg.vae.beta, far=self.env.base_env.config.far).to(self.device)
             self.vae_opt = torch.optim.Adam(self.vae.parameters(), lr=cfg.vae.lr)
         # no default batch size: TD3 and the VAE sample their own batch sizes from the same buffer
         self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.replay_buffer.capacity))
@@ -263,7 +270,7 @@ class Trainer:
         """A batch of only the ``wanted`` entries: indices from the buffer's sampler, then a gather of
         those entries alone (a full row carries ~64 KB of pixels and depth that TD3 does not read)."""
         index, _ = self.buffer.sampler.sample(self.buffer.storage, batch_size)
-        return self.buffer.storage._storage.select(*wanted)[index]
+        return self.buffer.storage._storage.select(*wanted)[index].to(self.device)
 
     def _vae_update(self) -> dict:
         sample = self._sample(self.cfg.vae.batch_size, [keys.PIXELS, keys.DEPTH])
@@ -443,7 +450,9 @@ class Trainer:
             frames_per_batch=cc.frames_per_batch, total_frames=total_frames, init_random_frames=init_random_frames
         )
         if cc.num_workers == 1 and cc.backend == "local":
-            return WorkerCollection(self.explore, env=self.env, vae=self.vae, seeds=[self.cfg.seed], **common)
+            return WorkerCollection(
+                self.explore, env=self.env, vae=self.vae, seeds=[self.cfg.seed], device=self.device, **common
+            )
         # one seed per worker, fresh after a resume (the workers' generators are not checkpointed)
         seeds = np.random.SeedSequence([self.cfg.seed, self.counters.frames]).generate_state(cc.num_workers)
         return WorkerCollection(
@@ -455,6 +464,7 @@ class Trainer:
             seeds=[int(s) for s in seeds],
             backend=cc.backend,
             encode=cc.encode,
+            device=self.device,
             **common,
         )
 
