@@ -76,7 +76,7 @@ def check_workers_encode_with_trained_weights(tmp_path, **changes):
     """After ``update_weights`` the workers' envs encode with the weights the trainer just changed."""
     cfg = smoke(tmp_path, "stm", **{"collector.num_workers": 2, **changes})
     trainer = Trainer(cfg)
-    collection = trainer._collection(total_frames=300, init_random_frames=0)
+    collection = trainer.make_collection(total_frames=300, init_random_frames=0)
     encoder = trainer.vae.encoder
     try:
         batches = iter(collection)

@@ -1,7 +1,7 @@
 """Collection speed with several envs: one env, ``num_workers`` batched envs encoding in the main process or
 in each worker, and the Ray collector.
 
-For each setting, the trainer's own collection (:meth:`Trainer._collection`: the exploration policy, the
+For each setting, the trainer's own collection (:meth:`Trainer.make_collection`: the exploration policy, the
 model's state construction, weights sent after every batch) runs ``frames`` frames after one warm-up batch;
 settings take turns, ``repeats`` times, and the median frames/s of each is reported with its ratio to one
 env. No updates run: this is the collection side of a training step (``bench train`` shows the rest).
@@ -37,7 +37,7 @@ def _frames_per_s(model: str, frames: int, batch: int, collector: dict) -> float
         for name, value in collector.items():
             setattr(cfg.collector, name, value)
         trainer = Trainer(cfg)
-        collection = trainer._collection(total_frames=frames + batch, init_random_frames=0)
+        collection = trainer.make_collection(total_frames=frames + batch, init_random_frames=0)
         try:
             batches = iter(collection)
             next(batches)  # workers started, first reset done

@@ -360,7 +360,7 @@ class Trainer:
         if remaining <= 0:
             return self._finish(interrupted=False)
         init_random = cfg.collector.init_random_frames if c.frames == 0 else 0
-        collector = self._collection(remaining, init_random)
+        collector = self.make_collection(remaining, init_random)
         # updates start once the buffer holds the random initial frames (or, after a resume, as many
         # frames collected by the current policy)
         start_after = max(cfg.collector.init_random_frames, cfg.replay_buffer.batch_size, cfg.vae.batch_size)
@@ -444,7 +444,8 @@ class Trainer:
         self.save()
         return self._finish(interrupted=interrupted)
 
-    def _collection(self, total_frames: int, init_random_frames: int) -> WorkerCollection:
+    def make_collection(self, total_frames: int, init_random_frames: int = 0) -> WorkerCollection:
+        """The collector over ``collector.num_workers`` envs that :meth:`run` uses (see ``training.collection``)."""
         cc = self.cfg.collector
         common = dict(
             frames_per_batch=cc.frames_per_batch, total_frames=total_frames, init_random_frames=init_random_frames
