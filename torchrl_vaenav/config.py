@@ -16,6 +16,8 @@ from torchrl_vaenav.models.factory import MODELS
 from torchrl_vaenav.sim.layouts import parse_order
 
 EXPLORATIONS = ("gaussian", "ou")
+BACKENDS = ("local", "ray")  # collector.backend
+ENCODES = ("main", "worker")  # collector.encode
 
 
 @dataclass
@@ -165,10 +167,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             f"collector.frames_per_batch ({cfg.collector.frames_per_batch}) must be a multiple of "
             f"collector.num_workers ({cfg.collector.num_workers})"
         )
-    if cfg.collector.backend not in ("local", "ray"):
-        raise ValueError(f"collector.backend: unknown {cfg.collector.backend!r}; accepted: ['local', 'ray']")
-    if cfg.collector.encode not in ("main", "worker"):
-        raise ValueError(f"collector.encode: unknown {cfg.collector.encode!r}; accepted: ['main', 'worker']")
+    if cfg.collector.backend not in BACKENDS:
+        raise ValueError(f"collector.backend: unknown {cfg.collector.backend!r}; accepted: {list(BACKENDS)}")
+    if cfg.collector.encode not in ENCODES:
+        raise ValueError(f"collector.encode: unknown {cfg.collector.encode!r}; accepted: {list(ENCODES)}")
     _positive("collector.init_random_frames", cfg.collector.init_random_frames, integer=True, allow_zero=True)
     _positive("collector.exploration_scale", cfg.collector.exploration_scale, allow_zero=True)
     if cfg.collector.exploration not in EXPLORATIONS:

@@ -106,20 +106,26 @@ def test_local_workers_encode_with_trained_weights(tmp_path, encode):
     check_workers_encode_with_trained_weights(tmp_path, **{"collector.encode": encode})
 
 
-@pytest.mark.parametrize("encode", ["main", "worker"])
-def test_training_with_two_local_workers(tmp_path, encode):
-    cfg = smoke(tmp_path, "stm", **{"collector.num_workers": 2, "collector.encode": encode, "vae.refresh_every": 100})
+def check_training_with_two_workers(tmp_path, **changes):
+    """A smoke run trains with 2 workers, re-encoding the buffer, and stores half its frames from each."""
+    cfg = smoke(tmp_path, "stm", **{"collector.num_workers": 2, "vae.refresh_every": 100, **changes})
     trainer = Trainer(cfg)
     result = trainer.run()
     trainer.close()
-    assert result.counters.frames == 300 and result.counters.td3_updates > 0
+    assert result.counters.frames == 300 and result.counters.td3_updates > 0 and result.counters.vae_updates > 0
     workers = trainer.buffer.storage._storage[WORKER][: len(trainer.buffer)]
     assert torch.bincount(workers.reshape(-1)).tolist() == [150, 150]
 
 
+@pytest.mark.parametrize("encode", ["main", "worker"])
+def test_training_with_two_local_workers(tmp_path, encode):
+    check_training_with_two_workers(tmp_path, **{"collector.encode": encode})
+
+
 @pytest.fixture(scope="module")
 def ray_cluster():
-    ray = pytest.importorskip("ray")
+    import ray  # in the dev extra: these tests run a real local cluster, they are not skipped
+
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
@@ -133,10 +139,4 @@ def test_ray_workers_encode_with_trained_weights(tmp_path, ray_cluster):
 
 @pytest.mark.timeout(900)
 def test_training_with_ray_collectors(tmp_path, ray_cluster):
-    cfg = smoke(tmp_path, "stm", **{"collector.num_workers": 2, "collector.backend": "ray"})
-    trainer = Trainer(cfg)
-    result = trainer.run()
-    trainer.close()
-    assert result.counters.frames == 300 and result.counters.vae_updates > 0
-    workers = trainer.buffer.storage._storage[WORKER][: len(trainer.buffer)]
-    assert torch.bincount(workers.reshape(-1)).tolist() == [150, 150]
+    check_training_with_two_workers(tmp_path, **{"collector.backend": "ray"})

@@ -37,11 +37,9 @@ from torchrl.envs import EnvBase, EnvCreator, ParallelEnv, TransformedEnv
 from torchrl.envs.utils import ExplorationType
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
+from torchrl_vaenav.config import BACKENDS, ENCODES
 from torchrl_vaenav.models.vae import Encoder
 from torchrl_vaenav.transforms import VAEEncode
-
-BACKENDS = ("local", "ray")
-ENCODES = ("main", "worker")
 
 
 def find_vae_encode(env: EnvBase) -> VAEEncode | None:
