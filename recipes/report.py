@@ -21,6 +21,9 @@ from torchrl_vaenav.evaluation.study import (
     PAPER_REARRANGED_STM_RATE,
     PAPER_TRAIN,
     REFERENCE,
+    budget,
+    budget_label,
+    budget_table,
     collect_run,
     depth_vs_avoidance,
     groups_of,
@@ -86,6 +89,7 @@ def _bars(groups) -> list[str]:
         lines.append(
             f"- Ordering by Eq. 2 IQM on the train corridor: {' > '.join(f'{g} ({100 * v:.1f}%)' for g, v in ours)}"
             f"; the paper's order {' > '.join(paper)} {holds} among the models run."
+            + _budget_caveat(groups, [g for g, _ in ranked])
         )
     missing = [g for g in ("stm", "continuous", "single", "mobilenet") if g not in groups]
     if missing:
@@ -98,6 +102,23 @@ def _bars(groups) -> list[str]:
             f"(bar 80%: {'met' if r >= 0.8 else f'missed by {100 * (0.8 - r):.1f} points'})."
         )
     return [*lines, ""]
+
+
+def _budget_caveat(groups, ranked: list[str]) -> str:
+    """A sentence naming the ranked models trained at a budget other than the first one's (stm's)."""
+    samples = {}
+    for g in ranked:
+        b = [budget(r) for r in groups[g]]
+        samples[g] = {(x["td3_updates"], x["batch_size"]) for x in b}
+    first = ranked[0]
+    other = [g for g in ranked[1:] if samples[g] != samples[first]]
+    if not other:
+        return ""
+    parts = [f"{g}: {budget_label(groups[g][0])}" for g in other]
+    return (
+        f" Budgets differ ({first}: {budget_label(groups[first][0])}; {'; '.join(parts)}), "
+        "so that part of the order compares budgets as much as models (see Budgets)."
+    )
 
 
 def _options_table(options: Path) -> list[str]:
@@ -151,16 +172,17 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None)
         "",
         "Runs and the hardware that trained them:",
         "",
-        "| run | model | frames | training time (wall clock; the machine was shared with other work) "
-        "| VAE updates skipped (non-finite) | hardware |",
-        "|---|---|---|---|---|---|",
+        "| run | model | frames | TD3 updates x batch | training time (wall clock; the machine was shared with "
+        "other work) | VAE updates skipped (non-finite) | hardware |",
+        "|---|---|---|---|---|---|---|",
     ]
     for run in runs:
         if run.group == REFERENCE:
             continue
         c = run.summary.get("counters", {})
         lines.append(
-            f"| {run.name} | {run.model} | {c.get('frames', '?')} | {c.get('train_seconds', 0) / 60:.1f} min "
+            f"| {run.name} | {run.model} | {c.get('frames', '?')} | {c.get('td3_updates', '?')} x "
+            f"{run.config.get('replay_buffer', {}).get('batch_size', '?')} | {c.get('train_seconds', 0) / 60:.1f} min "
             f"| {c.get('vae_skipped', 'not counted')} | {run.hardware} |"
         )
     lines += [""]
@@ -179,6 +201,17 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None)
         if per_obstacle:
             lines += ["Per obstacle, in flight order: times avoided of 100 flights (rate R_n), mean over seeds.", ""]
             lines += [*per_obstacle, ""]
+    budgets = budget_table(trained, "train")
+    if len(budgets) > 2:
+        lines += [
+            "## Budgets: VAE + TD3 against MobileNetV2 + TD3 (section 4.5)",
+            "",
+            "What each model group was trained with, beside what it reached on the train corridor: compare rows at "
+            "equal TD3 updates x batch (equal optimisation budget) or at equal training time (equal compute).",
+            "",
+            *budgets,
+            "",
+        ]
     lines += [
         "## Side collisions (Table 10)",
         "",

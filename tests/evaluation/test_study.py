@@ -21,11 +21,11 @@ def records(passed, layout=TRAIN):
     ]
 
 
-def fake_run(root, name, model, passed, *, hardware=None):
+def fake_run(root, name, model, passed, *, hardware=None, updates=800, batch=128):
     run = root / name
     (run / "eval").mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps({"model": {"name": model}}))
-    summary = {"counters": {"frames": 1000, "train_seconds": 60.0}}
+    (run / "config.json").write_text(json.dumps({"model": {"name": model}, "replay_buffer": {"batch_size": batch}}))
+    summary = {"counters": {"frames": 1000, "td3_updates": updates, "vae_updates": 100, "train_seconds": 60.0}}
     if hardware:
         summary["hardware"] = hardware
     (run / "summary.json").write_text(json.dumps(summary))
@@ -68,6 +68,7 @@ def test_report_recipe_end_to_end(tmp_path):
     fake_run(runs, "stm__0", "stm", [9, 9, 3, 1])
     fake_run(runs, "stm__1", "stm", [9, 2, 2, 0])
     fake_run(runs, "single__0", "single", [1, 1, 0, 0])
+    fake_run(runs, "mobilenet__0", "mobilenet", [1, 0, 0, 0], updates=150, batch=32)
     (runs / "reference" / "eval").mkdir(parents=True)
     (runs / "reference" / "eval" / "train.records.json").write_text(records_to_json({"ref": records([9] * 4)}))
     study, out, img = tmp_path / "study", tmp_path / "results.md", tmp_path / "img"
@@ -85,7 +86,10 @@ def test_report_recipe_end_to_end(tmp_path):
     assert "## Train corridor (Tables 5-8)" in text and "## Rearranged corridor" in text
     assert "| reference | - | 36.0 | 36.0 [36.0, 36.0] (1 seed; CI over flights) |" in text
     assert "| stm | 2 | 22.0, 13.0 |" in text and "| 22.6 m / 86.4% |" in text
-    assert "missed by" in text and "the paper's order stm > single holds" in text
+    assert "missed by" in text and "the paper's order stm > single > mobilenet holds" in text
+    # mobilenet's smaller budget is named beside the order, and in the budget table
+    assert "Budgets differ (stm: 800 TD3 updates at batch 128; mobilenet: 150 TD3 updates at batch 32)" in text
+    assert "| mobilenet | 1 | 1000 | 150 x 32 | 100 | 1.0 |" in text and "| stm | 2 | 1000 | 800 x 128 |" in text
     assert text.rstrip().endswith("Hand-written.")
     assert (img / "results_curves.png").is_file()
     missing = subprocess.run(

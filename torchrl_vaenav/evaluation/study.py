@@ -211,6 +211,54 @@ def summary_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
     return lines
 
 
+def budget(run: StudyRun) -> dict:
+    """What a run was trained with: env frames, TD3 updates and their batch size, VAE updates, minutes."""
+    c = run.summary.get("counters", {})
+    return {
+        "frames": c.get("frames"),
+        "td3_updates": c.get("td3_updates"),
+        "batch_size": run.config.get("replay_buffer", {}).get("batch_size"),
+        "vae_updates": c.get("vae_updates"),
+        "minutes": c.get("train_seconds", 0.0) / 60,
+    }
+
+
+def budget_label(run: StudyRun) -> str:
+    """``"37200 TD3 updates at batch 128"`` (``?`` where the run's record lacks a figure)."""
+    b = budget(run)
+    return f"{b['td3_updates'] if b['td3_updates'] is not None else '?'} TD3 updates at batch {b['batch_size'] or '?'}"
+
+
+def budget_table(groups: dict[str, list[StudyRun]], family: str = "train") -> list[str]:
+    """Section 4.5's comparison: each group's training budget (frames, TD3 updates x batch, VAE updates,
+    wall clock) beside what it reached on ``family``, so models are compared at equal updates or equal time."""
+    lines = [
+        "| model | seeds | env frames | TD3 updates x batch | VAE updates | training time per run (min, median) "
+        "| hardware | distance IQM (m) | Eq. 2 IQM |",
+        "|---" * 9 + "|",
+    ]
+    for group, runs in groups.items():
+        rows = [(r, s) for r in runs if (s := run_summary(r, family)) is not None and r.group != REFERENCE]
+        if not rows:
+            continue
+        budgets = [budget(r) for r, _ in rows]
+
+        def cell(key, budgets=budgets):
+            values = sorted({b[key] for b in budgets if b[key] is not None})
+            return ", ".join(str(v) for v in values) or "?"
+
+        batches = cell("batch_size")
+        dist = seed_aggregate([s["average_distance_m"] for _, s in rows])
+        rate = seed_aggregate([s["average_avoidance_rate"] for _, s in rows])
+        minutes = float(np.median([b["minutes"] for b in budgets]))
+        machines = "; ".join(sorted({r.hardware for r, _ in rows}))
+        lines.append(
+            f"| {group} | {len(rows)} | {cell('frames')} | {cell('td3_updates')} x {batches} | {cell('vae_updates')} "
+            f"| {minutes:.1f} | {machines} | {dist.iqm.point:.1f} | {100 * rate.iqm.point:.1f}% |"
+        )
+    return lines
+
+
 def side_table(groups: dict[str, list[StudyRun]], families: Sequence[str]) -> list[str]:
     """Table 10: side collisions and all collisions per 100 flights, per model and layout family."""
     lines = ["| model | " + " | ".join(f"{f}: side / all collisions" for f in families) + " |"]
