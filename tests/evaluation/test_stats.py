@@ -59,6 +59,18 @@ def test_seed_aggregate_is_rliable_iqm_with_an_interval_inside_the_range():
         seed_aggregate([0.1, float("nan")])
 
 
+def test_intervals_are_reproducible_for_a_seed_and_leave_numpy_global_rng_alone():
+    values = np.random.RandomState(1).rand(50)
+    np.random.seed(7)  # noqa: NPY002 (the global RNG is what rliable draws from)
+    expected_next = np.random.rand()  # noqa: NPY002
+    np.random.seed(7)  # noqa: NPY002
+    a, b = seed_aggregate(values, reps=500), seed_aggregate(values, reps=500)
+    assert np.random.rand() == expected_next  # noqa: NPY002 (the caller's global stream is untouched)
+    assert (a.iqm.low, a.iqm.high) == (b.iqm.low, b.iqm.high)
+    other = seed_aggregate(values, reps=500, seed=1)
+    assert (other.iqm.low, other.iqm.high) != (a.iqm.low, a.iqm.high)
+
+
 def test_seed_aggregates_name_the_missing_metric():
     out = seed_aggregates({"stm": [{"r": 0.5}, {"r": 0.7}]}, ["r"])
     assert out["stm"]["r"].mean.point == pytest.approx(0.6)

@@ -50,15 +50,22 @@ def _bootstrap(values: np.ndarray, func: Callable[[np.ndarray], float], reps: in
     if matrix.shape[0] < 2 or np.all(matrix == matrix[0]):
         point = func(matrix)
         return Interval(point, point, point)
-    with warnings.catch_warnings():  # arch (under rliable) warns that RandomState is deprecated
-        warnings.simplefilter("ignore", FutureWarning)
-        points, intervals = rly.get_interval_estimates(
-            {"x": matrix},
-            lambda x: np.array([func(x)]),
-            reps=reps,
-            confidence_interval_size=CONFIDENCE,
-            random_state=np.random.RandomState(seed),
-        )
+    # rliable's StratifiedBootstrap draws its resamples from numpy's global RNG and ignores random_state:
+    # seed the global RNG for the call (and put its state back) so that an interval is reproducible
+    state = np.random.get_state()  # noqa: NPY002 (rliable reads the global RNG)
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        with warnings.catch_warnings():  # arch (under rliable) warns that RandomState is deprecated
+            warnings.simplefilter("ignore", FutureWarning)
+            points, intervals = rly.get_interval_estimates(
+                {"x": matrix},
+                lambda x: np.array([func(x)]),
+                reps=reps,
+                confidence_interval_size=CONFIDENCE,
+                random_state=np.random.RandomState(seed),
+            )
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
     return Interval(float(points["x"][0]), float(intervals["x"][0, 0]), float(intervals["x"][1, 0]))
 
 
