@@ -106,10 +106,7 @@ def _bars(groups) -> list[str]:
 
 def _budget_caveat(groups, ranked: list[str]) -> str:
     """A sentence naming the ranked models trained at a budget other than the first one's (stm's)."""
-    samples = {}
-    for g in ranked:
-        b = [budget(r) for r in groups[g]]
-        samples[g] = {(x["td3_updates"], x["batch_size"]) for x in b}
+    samples = {g: {(b["td3_updates"], b["batch_size"]) for b in map(budget, groups[g])} for g in ranked}
     first = ranked[0]
     other = [g for g in ranked[1:] if samples[g] != samples[first]]
     if not other:
@@ -179,11 +176,11 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None)
     for run in runs:
         if run.group == REFERENCE:
             continue
-        c = run.summary.get("counters", {})
+        b = budget(run)
         lines.append(
-            f"| {run.name} | {run.model} | {c.get('frames', '?')} | {c.get('td3_updates', '?')} x "
-            f"{run.config.get('replay_buffer', {}).get('batch_size', '?')} | {c.get('train_seconds', 0) / 60:.1f} min "
-            f"| {c.get('vae_skipped', 'not counted')} | {run.hardware} |"
+            f"| {run.name} | {run.model} | {b['frames'] or '?'} | {b['td3_updates'] or '?'} x {b['batch_size'] or '?'} "
+            f"| {b['minutes']:.1f} min | {run.summary.get('counters', {}).get('vae_skipped', 'not counted')} "
+            f"| {run.hardware} |"
         )
     lines += [""]
     lines += _bars(groups)

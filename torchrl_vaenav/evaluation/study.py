@@ -229,6 +229,11 @@ def budget_label(run: StudyRun) -> str:
     return f"{b['td3_updates'] if b['td3_updates'] is not None else '?'} TD3 updates at batch {b['batch_size'] or '?'}"
 
 
+def _distinct(budgets: Sequence[dict], key: str) -> str:
+    """The distinct values of ``key`` over runs, ``"37200"`` or ``"150, 300"`` (``?`` when none is recorded)."""
+    return ", ".join(str(v) for v in sorted({b[key] for b in budgets if b[key] is not None})) or "?"
+
+
 def budget_table(groups: dict[str, list[StudyRun]], family: str = "train") -> list[str]:
     """Section 4.5's comparison: each group's training budget (frames, TD3 updates x batch, VAE updates,
     wall clock) beside what it reached on ``family``, so models are compared at equal updates or equal time."""
@@ -242,18 +247,14 @@ def budget_table(groups: dict[str, list[StudyRun]], family: str = "train") -> li
         if not rows:
             continue
         budgets = [budget(r) for r, _ in rows]
-
-        def cell(key, budgets=budgets):
-            values = sorted({b[key] for b in budgets if b[key] is not None})
-            return ", ".join(str(v) for v in values) or "?"
-
-        batches = cell("batch_size")
+        cell = {key: _distinct(budgets, key) for key in ("frames", "td3_updates", "batch_size", "vae_updates")}
         dist = seed_aggregate([s["average_distance_m"] for _, s in rows])
         rate = seed_aggregate([s["average_avoidance_rate"] for _, s in rows])
         minutes = float(np.median([b["minutes"] for b in budgets]))
         machines = "; ".join(sorted({r.hardware for r, _ in rows}))
         lines.append(
-            f"| {group} | {len(rows)} | {cell('frames')} | {cell('td3_updates')} x {batches} | {cell('vae_updates')} "
+            f"| {group} | {len(rows)} | {cell['frames']} | {cell['td3_updates']} x {cell['batch_size']} "
+            f"| {cell['vae_updates']} "
             f"| {minutes:.1f} | {machines} | {dist.iqm.point:.1f} | {100 * rate.iqm.point:.1f}% |"
         )
     return lines
