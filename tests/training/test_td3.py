@@ -179,6 +179,39 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_cleanly(tmp_path):
     assert 0 < data["counters"]["frames"] < 100000
 
 
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_a_signal_during_an_update_lets_that_update_finish_then_saves(tmp_path, monkeypatch, signame):
+    import os
+    import signal
+
+    from torchrl_vaenav.checkpoint import load_checkpoint
+    from torchrl_vaenav.training.td3 import CHECKPOINT_KIND
+
+    cfg = smoke(tmp_path, "single", **{"eval.final_flights": 0})
+    cfg.collector.total_frames = 100000
+    trainer = Trainer(cfg)
+    update, started, finished = trainer._td3_update, [], []
+
+    def interrupted_update():
+        started.append(1)
+        if len(started) == 3:
+            os.kill(os.getpid(), getattr(signal, signame))  # the handler runs before the next bytecode
+        out = update()
+        finished.append(1)
+        return out
+
+    monkeypatch.setattr(trainer, "_td3_update", interrupted_update)
+    try:
+        result = trainer.run()
+    finally:
+        trainer.close()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, "the handlers are undone"
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    assert result.interrupted and len(started) == len(finished) == 3, "no update after the interrupt, none cut off"
+    saved = load_checkpoint(Path(cfg.output_dir) / "latest.pt", kind=CHECKPOINT_KIND)
+    assert saved["counters"]["td3_updates"] == 3 and saved["counters"]["frames"] < 100000
+
+
 def test_wandb_offline_run_directory(tmp_path):
     cfg = smoke(tmp_path, "single", **{"logger.backend": "wandb", "logger.mode": "offline"})
     cfg.collector.total_frames = 200

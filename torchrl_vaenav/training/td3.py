@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -20,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torchrl.checkpoint import StopOnSignal
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose, InitTracker, RewardSum, TransformedEnv
 from torchrl.objectives import SoftUpdate, TD3Loss
@@ -101,6 +103,13 @@ def buffer_keys(model: str) -> list:
     if spec.uses_vae:
         return [*common, keys.STATE, ("next", keys.STATE)]
     return [*common, ("next", keys.PIXELS)]
+
+
+def _say_stopping(signal_name: str) -> None:
+    print(
+        f"\n{signal_name}: stopping at the next safe point to save a checkpoint (send it again to abort)",
+        file=sys.stderr,
+    )
 
 
 @dataclass
@@ -382,65 +391,70 @@ class Trainer:
         t_loop = time.perf_counter()
         t_collect = time.perf_counter()
         losses: dict = {}
-        try:
-            for data in collector:
-                self.timing.collect += time.perf_counter() - t_collect
-                data[WORKER] = collector.worker_ids(data)
-                data = data.reshape(-1)
-                c.frames += data.numel()
-                bar.update(data.numel())
-                store = data.select(*self.keep)
-                store[keys.DEPTH] = store[keys.DEPTH].half()
-                self.buffer.extend(store)
-                self._episodes(data)
-                if len(self.buffer) >= start_after:
-                    if self.vae is not None and not c.vae_warm:
+        # a first Ctrl-C (or SIGTERM) stops at the next update or batch, never inside one; a second one raises
+        with StopOnSignal(on_request=_say_stopping) as stop:
+            try:
+                for data in collector:
+                    self.timing.collect += time.perf_counter() - t_collect
+                    data[WORKER] = collector.worker_ids(data)
+                    data = data.reshape(-1)
+                    c.frames += data.numel()
+                    bar.update(data.numel())
+                    store = data.select(*self.keep)
+                    store[keys.DEPTH] = store[keys.DEPTH].half()
+                    self.buffer.extend(store)
+                    self._episodes(data)
+                    if len(self.buffer) >= start_after:
+                        if self.vae is not None and not c.vae_warm:
+                            t0 = time.perf_counter()
+                            for _ in range(cfg.vae.warmup_updates):
+                                losses.update(self._vae_update())
+                            self.timing.vae += time.perf_counter() - t0
+                            if cfg.vae.warmup_updates:
+                                self._refresh()
+                            c.vae_warm = True
+                        if self._vae_trainable():
+                            t0 = time.perf_counter()
+                            vae_credit += data.numel() / cfg.vae.update_every
+                            while vae_credit >= 1 and not stop.requested:
+                                losses.update(self._vae_update())
+                                vae_credit -= 1
+                            self.timing.vae += time.perf_counter() - t0
+                            if not self._vae_trainable():  # just frozen: make the whole buffer consistent
+                                self._refresh()
                         t0 = time.perf_counter()
-                        for _ in range(cfg.vae.warmup_updates):
-                            losses.update(self._vae_update())
-                        self.timing.vae += time.perf_counter() - t0
-                        if cfg.vae.warmup_updates:
-                            self._refresh()
-                        c.vae_warm = True
-                    if self._vae_trainable():
-                        t0 = time.perf_counter()
-                        vae_credit += data.numel() / cfg.vae.update_every
-                        while vae_credit >= 1:
-                            losses.update(self._vae_update())
-                            vae_credit -= 1
-                        self.timing.vae += time.perf_counter() - t0
-                        if not self._vae_trainable():  # just frozen: make the whole buffer consistent
-                            self._refresh()
-                    t0 = time.perf_counter()
-                    td3_credit += data.numel() * cfg.optim.utd_ratio
-                    while td3_credit >= 1:
-                        losses.update(self._td3_update())
-                        td3_credit -= 1
-                    self.timing.td3 += time.perf_counter() - t0
-                    collector.update_weights()
-                if next_refresh is not None and c.frames >= next_refresh and self._vae_trainable():
-                    self._refresh()
-                    next_refresh += cfg.vae.refresh_every
-                self._log_step(losses, t_loop)
-                if c.frames >= next_eval:
-                    self._eval_and_keep_best(cfg.eval.flights)
-                    next_eval += cfg.eval.every_frames
-                if c.frames >= next_ckpt:
-                    self.save()
-                    next_ckpt += cfg.checkpoint_every
-                bar.set_postfix(
-                    flights=c.flights,
-                    dist20=f"{np.mean(self.distances20):.1f}" if self.distances20 else "-",
-                    rew20=f"{np.mean(self.rewards20):.1f}" if self.rewards20 else "-",
-                    eval_R=f"{self.last_eval['average_avoidance_rate']:.2f}" if self.last_eval else "-",
-                )
-                t_collect = time.perf_counter()
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            c.train_seconds += time.perf_counter() - t_loop
-            bar.close()
-            collector.shutdown()
+                        td3_credit += data.numel() * cfg.optim.utd_ratio
+                        while td3_credit >= 1 and not stop.requested:
+                            losses.update(self._td3_update())
+                            td3_credit -= 1
+                        self.timing.td3 += time.perf_counter() - t0
+                        collector.update_weights()
+                    if next_refresh is not None and c.frames >= next_refresh and self._vae_trainable():
+                        self._refresh()
+                        next_refresh += cfg.vae.refresh_every
+                    self._log_step(losses, t_loop)
+                    if c.frames >= next_eval:
+                        self._eval_and_keep_best(cfg.eval.flights)
+                        next_eval += cfg.eval.every_frames
+                    if c.frames >= next_ckpt:
+                        self.save()
+                        next_ckpt += cfg.checkpoint_every
+                    bar.set_postfix(
+                        flights=c.flights,
+                        dist20=f"{np.mean(self.distances20):.1f}" if self.distances20 else "-",
+                        rew20=f"{np.mean(self.rewards20):.1f}" if self.rewards20 else "-",
+                        eval_R=f"{self.last_eval['average_avoidance_rate']:.2f}" if self.last_eval else "-",
+                    )
+                    t_collect = time.perf_counter()
+                    if stop.requested:
+                        interrupted = True
+                        break
+            except KeyboardInterrupt:  # the second signal
+                interrupted = True
+            finally:
+                c.train_seconds += time.perf_counter() - t_loop
+                bar.close()
+                collector.shutdown()
         self.save()
         return self._finish(interrupted=interrupted)
 
