@@ -201,12 +201,12 @@ def test_a_signal_during_an_update_lets_that_update_finish_then_saves(tmp_path, 
         return out
 
     monkeypatch.setattr(trainer, "_td3_update", interrupted_update)
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}  # Ray, once started, has its own
     try:
         result = trainer.run()
     finally:
         trainer.close()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, "the handlers are undone"
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    assert {s: signal.getsignal(s) for s in handlers} == handlers, "the previous handlers are back"
     assert result.interrupted and len(started) == len(finished) == 3, "no update after the interrupt, none cut off"
     saved = load_checkpoint(Path(cfg.output_dir) / "latest.pt", kind=CHECKPOINT_KIND)
     assert saved["counters"]["td3_updates"] == 3 and saved["counters"]["frames"] < 100000
