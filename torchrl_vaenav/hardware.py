@@ -33,8 +33,13 @@ def describe() -> dict:
 
 
 def label(info: dict | None) -> str:
-    """One line for a figure or table: ``2-core Intel Xeon ..., CPU only`` or ``..., NVIDIA H100``."""
+    """One line for a figure or table: ``2-core Intel Xeon ..., 1 torch thread, CPU only`` or ``..., NVIDIA H100``.
+
+    The torch thread count is left out where it was not recorded.
+    """
     if not info:
         return "hardware not recorded"
     device = info.get("cuda") or "CPU only"
-    return f"{info.get('cpu_cores', '?')}-core {info.get('cpu', '?')}, {device}"
+    threads = info.get("torch_threads")
+    threads = f"{threads} torch thread{'s' if threads != 1 else ''}, " if threads else ""
+    return f"{info.get('cpu_cores', '?')}-core {info.get('cpu', '?')}, {threads}{device}"

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from torchrl_vaenav import hardware
 from torchrl_vaenav.evaluation import FlightRecord
 from torchrl_vaenav.evaluation.records import records_to_json
 from torchrl_vaenav.evaluation.study import collect_run, groups_of, load_study, run_summary, split_name
@@ -56,6 +57,10 @@ def test_collect_load_and_summaries(tmp_path):
     # a run without a recorded machine gets this one's, marked as recorded at collection
     assert json.loads((tmp_path / "study" / "stm__0" / "summary.json").read_text())["hardware"]["note"]
     assert study[1].hardware == "2-core X, CPU only"
+    assert (
+        hardware.label({"cpu": "X", "cpu_cores": 2, "torch_threads": 1, "cuda": "H100"})
+        == "2-core X, 1 torch thread, H100"
+    )
     s = run_summary(study[0], "train")
     assert s["average_distance_m"] == pytest.approx(4.0 * (9 + 9 + 3 + 1) / 4)
     assert s["times_avoided"][:4] == [4, 3, 3, 2] and s["order"] == TRAIN
