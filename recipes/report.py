@@ -79,6 +79,7 @@ def _bars(groups) -> list[str]:
         lines.append(
             f"- stm on the rearranged corridor: Eq. 2 IQM {100 * r:.1f}% (bar: more than "
             f"{100 * PAPER_REARRANGED_STM_RATE:.0f}%: {'met' if r > PAPER_REARRANGED_STM_RATE else 'missed'})."
+            + _beside_randomised(groups, "rearranged")
         )
     models = ("stm", "continuous", "single", "mobilenet")
     ranked = [(g, x[0].iqm.point) for g in models if (x := _rate(groups, g, "train"))]
@@ -98,10 +99,22 @@ def _bars(groups) -> list[str]:
     if rnd:
         r = rnd[0].iqm.point
         lines.append(
-            f"- stm trained on randomised corridors, on held-out random corridors: Eq. 2 {100 * r:.1f}% "
-            f"(bar 80%: {'met' if r >= 0.8 else f'missed by {100 * (0.8 - r):.1f} points'})."
+            f"- stm trained on randomised corridors, on held-out random corridors: Eq. 2 IQM {100 * r:.1f}%, "
+            f"{rnd[0].seeds} seed(s) (bar 80%: {'met' if r >= 0.8 else f'missed by {100 * (0.8 - r):.1f} points'})."
         )
     return [*lines, ""]
+
+
+def _beside_randomised(groups, family: str) -> str:
+    """What stm trained on randomised corridors reaches on ``family``, to set beside a fixed-corridor bar."""
+    rnd = _rate(groups, "stm_random", family)
+    if not rnd:
+        return ""
+    rate, dist = rnd
+    return (
+        f" stm trained on randomised corridors (stm_random, {rate.seeds} seed(s)) reaches Eq. 2 IQM "
+        f"{100 * rate.iqm.point:.1f}% there, distance IQM {dist.iqm.point:.1f} m."
+    )
 
 
 def _budget_caveat(groups, ranked: list[str]) -> str:
@@ -138,7 +151,8 @@ def _options_table(options: Path) -> list[str]:
         "## Stale latents and exploration (stm, one seed, 8,000 frames)",
         "",
         "From `results/options/` (the commands are in docs/training.md). Too short and too few seeds to rank the "
-        "stale-latent options; the exploration noise is the one lever that separated.",
+        "stale-latent options; the exploration noise is the one lever that separated here (at the full budget, "
+        "three seeds, it did not: stm_ou in the tables above).",
         "",
         "| run | VAE warm-up updates | freeze after | refresh every | exploration | frames | distance (m) "
         "| Eq. 2 | flights | VAE updates | refresh time (s) |",

@@ -7,6 +7,8 @@
 #   STUDY_EVAL=0 bash scripts/study.sh         # train only
 #   STUDY_RUNS="stm:0 single:1" bash scripts/study.sh
 #   STUDY_EXTRA="collector.exploration=ou collector.exploration_scale=0.3" STUDY_TAG=ou bash scripts/study.sh
+#   # randomised corridors (then recipes/evaluate.py --layout random --layout-seed 1001..1003 per run):
+#   STUDY_RUNS="stm:0 stm:1 stm:2" STUDY_TAG=random STUDY_EXTRA="env.layout=random collector.total_frames=24000" bash scripts/study.sh
 #   # mobilenet at the budget a CPU fits (docs/results.md), and stm at the same budget for comparison:
 #   B="collector.total_frames=4000 optim.utd_ratio=0.125 replay_buffer.batch_size=32 eval.every_frames=1000000 eval.final_flights=0"
 #   STUDY_RUNS="mobilenet:0 mobilenet:1 mobilenet:2" STUDY_EXTRA="$B" bash scripts/study.sh
