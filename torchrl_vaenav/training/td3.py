@@ -387,7 +387,6 @@ class Trainer:
             disable=not cfg.progress,
             dynamic_ncols=True,
         )
-        interrupted = False
         t_loop = time.perf_counter()
         t_collect = time.perf_counter()
         losses: dict = {}
@@ -447,16 +446,15 @@ class Trainer:
                     )
                     t_collect = time.perf_counter()
                     if stop.requested:
-                        interrupted = True
                         break
-            except KeyboardInterrupt:  # the second signal
-                interrupted = True
+            except KeyboardInterrupt:  # the second signal: a stop was already requested
+                pass
             finally:
                 c.train_seconds += time.perf_counter() - t_loop
                 bar.close()
                 collector.shutdown()
         self.save()
-        return self._finish(interrupted=interrupted)
+        return self._finish(interrupted=stop.requested)
 
     def make_collection(self, total_frames: int, init_random_frames: int = 0) -> WorkerCollection:
         """The collector over ``collector.num_workers`` envs that :meth:`run` uses (see ``training.collection``)."""
