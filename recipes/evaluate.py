@@ -22,7 +22,7 @@ from torchrl_vaenav.config import error_line
 from torchrl_vaenav.evaluation import fly_policy, fly_reference
 from torchrl_vaenav.evaluation.compare import comparison_markdown, write_comparison_csv
 from torchrl_vaenav.evaluation.records import records_to_json
-from torchrl_vaenav.sim.layouts import parse_order
+from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, parse_order
 
 
 def _check(args) -> tuple:
@@ -39,8 +39,8 @@ def _check(args) -> tuple:
         layout = parse_order(args.layout)
     except ValueError as err:
         raise ValueError(f"--layout: {err}") from None
-    if layout == "random" and args.layout_seed is None:
-        raise ValueError("--layout random needs --layout-seed (a fixed held-out corridor)")
+    if layout in DRAWN_LAYOUTS and args.layout_seed is None:
+        raise ValueError(f"--layout {layout} needs --layout-seed (a fixed held-out corridor)")
     layout = args.layout if isinstance(layout, str) else list(layout)
     # every checkpoint is loaded (CheckpointError: missing, corrupt, foreign, invalid config) before any flight
     return layout, [(path, load_agent(path)) for path in args.checkpoints]
@@ -50,8 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("checkpoints", nargs="*", type=Path, help="training checkpoints (latest.pt or best.pt)")
     parser.add_argument("--reference", action="store_true", help="add the scripted reference policy as a row")
-    parser.add_argument("--layout", default="train", help="train, rearranged, random or ids like 7-5-8")
-    parser.add_argument("--layout-seed", type=int, default=None, help="for --layout random: the corridor's seed")
+    parser.add_argument("--layout", default="train", help="train, rearranged, random, shuffled or ids like 7-5-8")
+    parser.add_argument(
+        "--layout-seed", type=int, default=None, help="for --layout random or shuffled: the corridor's seed"
+    )
     parser.add_argument("--flights", type=int, default=100, help="test flights per policy")
     parser.add_argument("--seed", type=int, default=20_000, help="seed of the first flight's start jitter")
     parser.add_argument("--out", type=Path, default=Path("results/eval"))

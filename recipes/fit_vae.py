@@ -1,6 +1,9 @@
 """Fit the Conv-VAE alone on frames flown in the corridor; write depth figures and per-obstacle errors.
 
     python recipes/fit_vae.py [--frames 3000] [--updates 1500] [--out outputs/vae] ...
+    python recipes/fit_vae.py --poses spread ...   # frames from poses over the whole corridor, no policy
+
+The ``vae.pt`` it writes starts a training run with ``vae.init=<path>`` (``vae.train=false`` keeps it frozen).
 
 Writes ``vae.pt`` (the trained VAE), ``depth_by_obstacle.png`` (RGB / true depth / predicted depth per
 obstacle), ``depth_by_obstacle.md`` and ``losses.csv``.
@@ -10,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import time
 from pathlib import Path
 
@@ -17,7 +21,13 @@ import torch
 
 from torchrl_vaenav.checkpoint import save_vae
 from torchrl_vaenav.models import ConvVAE
-from torchrl_vaenav.training import collect_frames, depth_error_by_obstacle, depth_figure, fit_vae
+from torchrl_vaenav.training import (
+    collect_frames,
+    collect_pose_frames,
+    depth_error_by_obstacle,
+    depth_figure,
+    fit_vae,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,6 +39,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--beta", type=float, default=1.0, help="weight of the KL term")
     parser.add_argument("--layout", default="train", help="train, rearranged, random or ids like 7-5-8")
     parser.add_argument("--action-noise", type=float, default=0.5, help="std of the noise on the scripted flights")
+    parser.add_argument(
+        "--poses",
+        choices=("flights", "spread"),
+        default="flights",
+        help="flights: frames of noisy scripted flights; spread: camera poses drawn over the whole corridor",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("outputs/vae"))
     args = parser.parse_args(argv)
@@ -40,7 +56,12 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(args.seed)
     t0 = time.perf_counter()
-    train = collect_frames(args.frames, layout=args.layout, seed=args.seed, action_noise=args.action_noise)
+    if args.poses == "spread":
+        collect = collect_pose_frames
+    else:
+        collect = functools.partial(collect_frames, action_noise=args.action_noise)
+    train = collect(args.frames, layout=args.layout, seed=args.seed)
+    # the held-out frames come from noisy scripted flights either way: the views a pilot meets
     test = collect_frames(
         max(args.frames // 4, 1), layout=args.layout, seed=args.seed + 1, action_noise=args.action_noise
     )
@@ -61,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     lines = [
         f"Depth error per obstacle on {sum(v['frames'] for v in after.values())} held-out frames "
         f"(next obstacle within 4 m), after {args.updates} updates on {args.frames} frames "
-        f"(`python recipes/fit_vae.py --frames {args.frames} --updates {args.updates}`):",
+        f"(`python recipes/fit_vae.py --frames {args.frames} --updates {args.updates} --poses {args.poses}`):",
         "",
         "| obstacle | frames | depth error before (m) | depth error after (m) |",
         "|---|---|---|---|",

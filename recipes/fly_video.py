@@ -12,14 +12,16 @@ from pathlib import Path
 from torchrl_vaenav.agent_io import load_agent
 from torchrl_vaenav.checkpoint import CheckpointError
 from torchrl_vaenav.evaluation.video import record_flight
-from torchrl_vaenav.sim.layouts import parse_order
+from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, parse_order
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("checkpoint", type=Path, help="a training checkpoint (latest.pt or best.pt)")
-    parser.add_argument("--layout", default="train", help="train, rearranged, random or ids like 7-5-8")
-    parser.add_argument("--layout-seed", type=int, default=None, help="for --layout random: the corridor's seed")
+    parser.add_argument("--layout", default="train", help="train, rearranged, random, shuffled or ids like 7-5-8")
+    parser.add_argument(
+        "--layout-seed", type=int, default=None, help="for --layout random or shuffled: the corridor's seed"
+    )
     parser.add_argument("--seed", type=int, default=20_000, help="the flight's start-jitter seed")
     parser.add_argument("--max-steps", type=int, default=None, help="stop after this many control steps")
     parser.add_argument("--out", type=Path, default=Path("flight.gif"))
@@ -32,8 +34,8 @@ def main(argv: list[str] | None = None) -> int:
         layout = parse_order(args.layout)
     except ValueError as err:
         parser.error(str(err))
-    if layout == "random" and args.layout_seed is None:
-        parser.error("--layout random needs --layout-seed")
+    if layout in DRAWN_LAYOUTS and args.layout_seed is None:
+        parser.error(f"--layout {layout} needs --layout-seed")
     try:
         agent = load_agent(args.checkpoint)
     except CheckpointError as err:

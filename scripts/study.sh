@@ -14,7 +14,10 @@
 #   STUDY_RUNS="mobilenet:0 mobilenet:1 mobilenet:2" STUDY_EXTRA="$B" bash scripts/study.sh
 #   STUDY_RUNS="stm:0 stm:1 stm:2" STUDY_TAG=mobilenet_budget STUDY_EXTRA="$B" bash scripts/study.sh
 #
-# Runs land in runs/study/<model><tag>__<seed>; evaluations in runs/study/<...>/eval/. `python recipes/report.py`
+#   # also fly best.pt (the checkpoint chosen on the periodic evaluation, seeds 10000+) into eval_best/:
+#   STUDY_BEST_LAYOUTS="train rearranged" bash scripts/study.sh
+#
+# Runs land in runs/study/<model><tag>__<seed>; evaluations in runs/study/<...>/eval/ (best.pt: eval_best/). `python recipes/report.py`
 # copies the small artifacts to results/study/ and writes docs/results.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -42,6 +45,13 @@ for run in $RUNS; do
             echo "== evaluate $dir on $layout"
             python recipes/evaluate.py "$dir/latest.pt" --layout "$layout" --flights "$FLIGHTS" --out "$dir/eval" \
                 || echo "!! evaluation of $dir on $layout failed"
+        fi
+    done
+    for layout in ${STUDY_BEST_LAYOUTS:-}; do
+        if [[ -f "$dir/best.pt" && ! -f "$dir/eval_best/$layout.csv" ]]; then
+            echo "== evaluate $dir/best.pt on $layout"
+            python recipes/evaluate.py "$dir/best.pt" --layout "$layout" --flights "$FLIGHTS" --out "$dir/eval_best" \
+                || echo "!! evaluation of $dir/best.pt on $layout failed"
         fi
     done
 done

@@ -21,7 +21,11 @@ SEED = r"must be a non-negative integer \(0\.\.2\*\*63-1\)"
 OPTIONAL = r"must be a positive integer or null \(None\)"
 
 BAD = [  # (field, value, message)
-    ("env.layout", "maze", r"env\.layout: unknown layout 'maze'; accepted: one of \['train', 'rearranged', 'random'\]"),
+    (
+        "env.layout",
+        "maze",
+        r"env\.layout: unknown layout 'maze'; accepted: one of \['train', 'rearranged', 'random', 'shuffled'\]",
+    ),
     ("env.layout", "²", r"env\.layout: unknown layout '²'; accepted: .*dash-separated string such as '7-5-8'"),
     ("env.layout", "1-1", r"env\.layout: layout \[1, 1\] repeats ids \[1\]"),
     ("env.layout", "0-12", r"env\.layout: layout \[0, 12\] has ids outside 1\.\.9"),
@@ -34,6 +38,9 @@ BAD = [  # (field, value, message)
     ("env.start_jitter", 1.5, r"env\.start_jitter must be at most 1\.0 m, got 1\.5"),
     ("env.max_steps", 0, f"env.max_steps {OPTIONAL}, got 0"),
     ("env.max_steps", 2.5, f"env.max_steps {OPTIONAL}, got 2.5"),
+    ("env.start_spread", -0.5, f"env.start_spread {NUMBER} >= 0, got -0.5"),
+    ("env.start_spread", 1.5, r"env\.start_spread must be a share in \[0, 1\], got 1\.5"),
+    ("env.finish", "bonus", r"env\.finish: unknown 'bonus'; accepted: \['terminal', 'truncate'\]"),
     ("model.name", "resnet", r"model\.name: unknown model 'resnet'; accepted: \['single'"),
     ("model.name", ["stm"], r"model\.name: unknown model \['stm'\]"),
     ("model.frames", 0, f"model.frames {INTEGER} > 0, got 0"),
@@ -46,6 +53,9 @@ BAD = [  # (field, value, message)
     ("vae.freeze_after", 0, f"vae.freeze_after {OPTIONAL}, got 0"),
     ("vae.refresh_every", -5, f"vae.refresh_every {OPTIONAL}, got -5"),
     ("vae.concurrent", "yes", "vae.concurrent must be true or false, got 'yes'"),
+    ("vae.init", "", r"vae\.init must be a non-empty string or null \(None\), got ''"),
+    ("vae.init", "no/such/vae.pt", r"vae\.init: no file at 'no/such/vae\.pt'"),
+    ("vae.train", 0, "vae.train must be true or false, got 0"),
     ("collector.total_frames", 0, f"collector.total_frames {INTEGER} > 0"),
     ("collector.frames_per_batch", 1e3, f"collector.frames_per_batch {INTEGER} > 0, got 1000.0"),
     ("collector.init_random_frames", -1, f"collector.init_random_frames {INTEGER} >= 0"),
@@ -76,6 +86,7 @@ BAD = [  # (field, value, message)
     ("optim.policy_noise", -0.2, f"optim.policy_noise {NUMBER} >= 0, got -0.2"),
     ("optim.noise_clip", INF, f"optim.noise_clip {NUMBER} >= 0, got inf"),
     ("optim.noise_clip", -0.5, f"optim.noise_clip {NUMBER} >= 0, got -0.5"),
+    ("optim.n_steps", 0, f"optim.n_steps {INTEGER} > 0, got 0"),
     ("logger.backend", "tensorboard", r"logger\.backend: unknown 'tensorboard'; accepted: \['wandb', 'csv'\]"),
     ("logger.project", "", r"logger\.project must be a non-empty string, got ''"),
     ("logger.project", None, r"logger\.project must be a non-empty string, got None"),
@@ -191,7 +202,10 @@ def train(*args):
         ("optim.policy_noise=nan", f"error: optim.policy_noise {NUMBER} >= 0, got nan"),
         ("seed=-1", "error: seed must be a non-negative integer (0..2**63-1), got -1"),
         ("eval.seed=-1", "error: eval.seed must be a non-negative integer (0..2**63-1), got -1"),
-        ("env.layout='²'", "error: env.layout: unknown layout '²'; accepted: one of ['train', 'rearranged', 'random']"),
+        (
+            "env.layout='²'",
+            "error: env.layout: unknown layout '²'; accepted: one of ['train', 'rearranged', 'random', 'shuffled']",
+        ),
     ],
 )
 def test_train_recipe_refuses_bad_values_in_one_line(tmp_path, override, message):

@@ -9,10 +9,12 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import torch
 
 from torchrl_vaenav.models.factory import MODELS
+from torchrl_vaenav.sim.config import FINISHES
 from torchrl_vaenav.sim.layouts import parse_order
 
 EXPLORATIONS = ("gaussian", "ou")
@@ -34,6 +36,12 @@ class EnvConfig:
     imu_noise: float = 0.0  # scale of the IMU noise (SimConfig.imu_noise), >= 0; 0 disables it
     start_jitter: float = 0.3  # m, half-range of the uniform start offset in y and z, in [0, 1]
     max_steps: int | None = None  # step cap per flight (> 0), or null: the corridor's steps plus 10%
+    # share of *training* flights (in [0, 1]) that start in the gap before a random obstacle slot instead of at
+    # the start line; test flights always start at the start line. 0 is the paper's single starting point
+    start_spread: float = 0.0
+    # reaching the finish: terminal (the paper) or truncate (TD targets bootstrap beyond the finish; the end
+    # wall moves out of the camera's range), for training and test flights alike
+    finish: str = "terminal"
 
 
 @dataclass
@@ -58,6 +66,11 @@ class VAEConfig:
     # run a batch's VAE updates on a second thread while its TD3 updates run (one torch thread each): the same
     # updates, from the same buffer, overlapped on two cores (the VAE draws from a generator of its own)
     concurrent: bool = True
+    # start from a VAE saved by recipes/fit_vae.py (e.g. fitted on frames from poses spread over the corridor)
+    # instead of a fresh one: a path, or null
+    init: str | None = None
+    # false: never update the VAE (no warm-up, no updates, no stale latents); needs vae.init
+    train: bool = True
 
 
 @dataclass
@@ -87,6 +100,8 @@ class OptimConfig:
     utd_ratio: float = 1.0  # TD3 updates per env frame
     policy_noise: float = 0.2  # std of TD3's target-policy smoothing noise (action units), finite, >= 0
     noise_clip: float = 0.5  # that noise is clipped to +-noise_clip, finite, >= 0
+    # n-step TD targets (TorchRL's MultiStep on each collector batch; 3 in DrQ-v2); 1 is TD3's one-step target
+    n_steps: int = 1
 
 
 @dataclass
@@ -254,6 +269,10 @@ def _validate_env(env: EnvConfig) -> None:
     if env.start_jitter > MAX_START_JITTER:
         raise ValueError(f"env.start_jitter must be at most {MAX_START_JITTER} m, got {env.start_jitter!r}")
     _optional_positive("env.max_steps", env.max_steps)
+    _positive("env.start_spread", env.start_spread, allow_zero=True)
+    if env.start_spread > 1:
+        raise ValueError(f"env.start_spread must be a share in [0, 1], got {env.start_spread!r}")
+    _choice("env.finish", env.finish, FINISHES)
 
 
 def _validate_vae(vae: VAEConfig) -> None:
@@ -265,6 +284,12 @@ def _validate_vae(vae: VAEConfig) -> None:
     for name in ("freeze_after", "refresh_every"):
         _optional_positive(f"vae.{name}", getattr(vae, name))
     _flag("vae.concurrent", vae.concurrent)
+    _text("vae.init", vae.init, optional=True)
+    if vae.init is not None and not Path(vae.init).is_file():
+        raise ValueError(f"vae.init: no file at {vae.init!r}; give a VAE saved by recipes/fit_vae.py (vae.pt) or null")
+    _flag("vae.train", vae.train)
+    if not vae.train and vae.init is None:
+        raise ValueError("vae.train=false freezes the VAE from the start: give the VAE to freeze with vae.init")
 
 
 def _validate_collector(col: CollectorConfig) -> None:
@@ -289,5 +314,6 @@ def _validate_optim(optim: OptimConfig) -> None:
         raise ValueError(f"optim.gamma must lie in (0, 1), got {optim.gamma!r}")
     if optim.tau > 1:
         raise ValueError(f"optim.tau must be at most 1, got {optim.tau!r}")
+    _positive("optim.n_steps", optim.n_steps, integer=True)
     for name in ("policy_noise", "noise_clip"):  # TD3's target policy smoothing (std, clip), action units
         _positive(f"optim.{name}", getattr(optim, name), allow_zero=True)

@@ -35,7 +35,7 @@ def test_random_layout_is_seeded():
 @pytest.mark.parametrize(
     ("spec", "match"),
     [
-        ("corridor", "unknown layout 'corridor'.*accepted: one of \\['train', 'rearranged', 'random'\\]"),
+        ("corridor", "unknown layout 'corridor'.*accepted: one of \\['train', 'rearranged', 'random', 'shuffled'\\]"),
         ([0, 1], "ids outside 1..9: \\[0\\]"),
         ([1, 10], "ids outside 1..9: \\[10\\]"),
         ([1, 2, 1], "repeats ids \\[1\\]"),

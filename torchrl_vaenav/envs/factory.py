@@ -17,11 +17,17 @@ EPISODE_REWARD = "episode_reward"  # RewardSum's output: the flight's reward so 
 
 
 def make_base_env(
-    cfg: TrainConfig, seed: int, *, layout: LayoutSpec | None = None, layout_seed: int | None = None
+    cfg: TrainConfig,
+    seed: int,
+    *,
+    layout: LayoutSpec | None = None,
+    layout_seed: int | None = None,
+    training: bool = False,
 ) -> CorridorEnv:
     """The configured :class:`CorridorEnv`, without transforms.
 
-    ``layout`` (and ``layout_seed`` for ``"random"``) override the configuration's layout.
+    ``layout`` (and ``layout_seed`` for ``"random"`` or ``"shuffled"``) override the configuration's layout.
+    Only a ``training`` env spreads its starts (``env.start_spread``); any other starts at the start line.
     """
     return CorridorEnv(
         seed=seed,
@@ -31,6 +37,8 @@ def make_base_env(
         imu_noise=cfg.env.imu_noise,
         start_jitter=cfg.env.start_jitter,
         max_steps=cfg.env.max_steps,
+        start_spread=cfg.env.start_spread if training else 0.0,
+        finish=cfg.env.finish,
     )
 
 
@@ -48,6 +56,7 @@ def make_env(
     seed: int,
     layout: LayoutSpec | None = None,
     layout_seed: int | None = None,
+    training: bool = False,
 ) -> TransformedEnv:
     """``CorridorEnv`` with the model's state construction, ``InitTracker`` and ``RewardSum``.
 
@@ -58,5 +67,5 @@ def make_env(
         >>> env.reset()["state"].shape
         torch.Size([4, 42])
     """
-    base = make_base_env(cfg, seed, layout=layout, layout_seed=layout_seed)
+    base = make_base_env(cfg, seed, layout=layout, layout_seed=layout_seed, training=training)
     return TransformedEnv(base, make_state_transforms(cfg, vae))

@@ -9,6 +9,7 @@ from torchrl_vaenav.sim.geometry import CORRIDOR_LENGTH
 from torchrl_vaenav.sim.layouts import LayoutSpec, parse_order
 
 RENDERERS = ("tiny", "egl")
+FINISHES = ("terminal", "truncate")
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,13 @@ class SimConfig:
             corridor plus 10%.
         renderer: ``"tiny"`` (TinyRenderer, CPU, the default) or ``"egl"`` (opt-in, where the EGL
             plugin loads).
+        start_spread: share of flights, in [0, 1], that start in the gap just before a random obstacle
+            slot 2..n (a uniform draw of y and z across the corridor) instead of at the start line. 0 (the
+            paper's single starting point) by default; for training only.
+        finish: what reaching the end of the corridor does: ``"terminal"`` (the paper: the episode
+            terminates) or ``"truncate"`` (the episode is truncated, so a TD target bootstraps from the
+            value beyond the finish, and the end wall stands ``far`` + 1 m beyond the finish line, out of
+            the camera's range; with ``"terminal"`` it stands 3 m beyond).
     """
 
     layout: LayoutSpec = "train"
@@ -64,6 +72,8 @@ class SimConfig:
     side_range: float = 1.0
     max_steps: int | None = None
     renderer: str = "tiny"
+    start_spread: float = 0.0
+    finish: str = "terminal"
     _order: object = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
@@ -91,6 +101,10 @@ class SimConfig:
             isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) or self.max_steps <= 0
         ):
             raise ValueError(f"max_steps must be a positive integer or None, got {self.max_steps!r}")
+        if not isinstance(self.start_spread, int | float) or not 0 <= self.start_spread <= 1:
+            raise ValueError(f"start_spread must be a share in [0, 1], got {self.start_spread!r}")
+        if self.finish not in FINISHES:
+            raise ValueError(f"finish must be one of {list(FINISHES)}, got {self.finish!r}")
         if self.renderer not in RENDERERS:
             raise ValueError(f"renderer must be one of {list(RENDERERS)}, got {self.renderer!r}")
 
@@ -104,6 +118,12 @@ class SimConfig:
         """Vertical field of view (degrees), from ``hfov_deg`` and the aspect ratio."""
         half = math.radians(self.hfov_deg) / 2
         return math.degrees(2 * math.atan(math.tan(half) * self.height / self.width))
+
+    @property
+    def end_wall_x(self) -> float:
+        """Where the corridor's end wall stands (m along x): 3 m beyond the finish line, or out of the
+        camera's range (``far`` + 1 m) beyond it when ``finish="truncate"``."""
+        return CORRIDOR_LENGTH + (self.far + 1.0 if self.finish == "truncate" else 3.0)
 
     @property
     def step_cap(self) -> int:

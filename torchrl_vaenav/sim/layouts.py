@@ -4,6 +4,8 @@
 ``rearranged``  the paper's test order 7-5-8-9-2-1-6-4-3 (section 4.6), otherwise as ``train``.
 ``random``      a seeded order, lateral offsets (up to ``MAX_OFFSET`` m), obstacle colours and the
                 corridor's textures: for randomised training and held-out tests.
+``shuffled``    a seeded order only: obstacles centred, with their colours and the corridor's textures
+                as in ``train`` (randomised order with a fixed appearance).
 a list of ids   any explicit order of distinct ids in 1..9, e.g. ``[3]`` or ``"7-5-8"``.
 """
 
@@ -20,7 +22,8 @@ from torchrl_vaenav.sim.obstacles import OBSTACLES, PlacedObstacle, place
 
 TRAIN_ORDER = (1, 2, 3, 4, 5, 6, 7, 8, 9)
 REARRANGED_ORDER = (7, 5, 8, 9, 2, 1, 6, 4, 3)
-NAMED_LAYOUTS = ("train", "rearranged", "random")
+NAMED_LAYOUTS = ("train", "rearranged", "random", "shuffled")
+DRAWN_LAYOUTS = ("random", "shuffled")  # drawn from a generator: once from a layout seed, or at every reset
 MAX_OFFSET = 0.4  # m, largest lateral shift of an obstacle in a random layout
 N_TEXTURE_STYLES = 4
 
@@ -75,8 +78,13 @@ def parse_order(spec: LayoutSpec) -> tuple[int, ...] | str:
 
 
 def make_layout(spec: LayoutSpec, rng: np.random.Generator | None = None) -> Layout:
-    """Build a layout. ``random`` draws everything from ``rng`` (required for it)."""
+    """Build a layout. ``random`` and ``shuffled`` draw from ``rng`` (required for them)."""
     parsed = parse_order(spec)
+    if parsed in DRAWN_LAYOUTS and rng is None:
+        raise ValueError(f"the {parsed!r} layout needs a numpy Generator to draw from")
+    if parsed == "shuffled":
+        order = tuple(int(i) for i in rng.permutation(np.arange(1, MAX_OBSTACLES + 1)))
+        return Layout("shuffled", tuple(place(OBSTACLES[i], slot=s, x=obstacle_x(s)) for s, i in enumerate(order)))
     if parsed == "random":
         if rng is None:
             raise ValueError("the 'random' layout needs a numpy Generator to draw from")

@@ -12,7 +12,7 @@ import pybullet as p
 from torchrl_vaenav.sim.camera import Camera, render_chase, render_view
 from torchrl_vaenav.sim.config import SimConfig
 from torchrl_vaenav.sim.geometry import CORRIDOR_HEIGHT, CORRIDOR_LENGTH, HALF_WIDTH
-from torchrl_vaenav.sim.layouts import Layout, make_layout
+from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, Layout, make_layout
 from torchrl_vaenav.sim.uav import imu_reading, position_step, velocity_step
 from torchrl_vaenav.sim.world import PARKED, World, build_world, set_layout
 
@@ -81,9 +81,13 @@ class CorridorSim:
         if config.renderer == "egl":
             self._load_egl()
         self._fixed_layout = self._fixed_layout_or_none()
-        layout = self._fixed_layout or make_layout("random", self._rng)
+        layout = self._fixed_layout or make_layout(config.layout, self._rng)
         self._world: World = build_world(
-            self._client, layout, uav_radius=config.uav_radius, meshes=config.renderer == "tiny"
+            self._client,
+            layout,
+            uav_radius=config.uav_radius,
+            meshes=config.renderer == "tiny",
+            end_x=config.end_wall_x,
         )
         self._camera = Camera(self._client, config)
         self.clipped_actions = 0
@@ -110,10 +114,10 @@ class CorridorSim:
 
     def _fixed_layout_or_none(self) -> Layout | None:
         cfg = self.config
-        if cfg.layout != "random":
+        if cfg.layout not in DRAWN_LAYOUTS:
             return make_layout(cfg.layout)
         if cfg.layout_seed is not None:
-            return make_layout("random", np.random.default_rng(cfg.layout_seed))
+            return make_layout(cfg.layout, np.random.default_rng(cfg.layout_seed))
         return None
 
     # ----------------------------------------------------------------------------------- state
@@ -168,15 +172,14 @@ class CorridorSim:
 
     # ----------------------------------------------------------------------------------- episode
     def reset(self, *, seed: int | None = None) -> Observation:
-        """Start a flight at the start line with a seeded jitter of the start point."""
+        """Start a flight at the start line with a seeded jitter of the start point (or, for a share
+        ``start_spread`` of flights, in the gap before a random obstacle slot)."""
         self._check_open()
         if seed is not None:
             self.seed(seed)
         if self._fixed_layout is None:
-            set_layout(self._world, make_layout("random", self._rng))
-        j = self.config.start_jitter
-        dy, dz = self._rng.uniform(-j, j, size=2) if j > 0 else (0.0, 0.0)
-        self._position = np.array([0.0, dy, 0.5 * CORRIDOR_HEIGHT + dz])
+            set_layout(self._world, make_layout(self.config.layout, self._rng))
+        self._position = self._start_position()
         self._velocity = np.array([self.config.forward_speed, 0.0, 0.0])
         self._acceleration = np.zeros(3)
         self._steps = 0
@@ -185,6 +188,21 @@ class CorridorSim:
         self._events = Events()
         rgb, depth, _ = self._camera.render(self._position)
         return Observation(rgb, depth, self._imu())
+
+    def _start_position(self) -> np.ndarray:
+        cfg, rng = self.config, self._rng
+        obstacles = self.layout.obstacles
+        # the draw is made only when spreading, so start_spread=0 keeps the generator's sequence as it was
+        if cfg.start_spread > 0 and len(obstacles) > 1 and rng.uniform() < cfg.start_spread:
+            slot = int(rng.integers(1, len(obstacles)))
+            x = 0.5 * (obstacles[slot - 1].x1 + obstacles[slot].x0)  # mid-gap: no obstacle there
+            margin = cfg.uav_radius + 0.3
+            y = rng.uniform(-HALF_WIDTH + margin, HALF_WIDTH - margin)
+            z = rng.uniform(margin, CORRIDOR_HEIGHT - margin)
+            return np.array([x, y, z])
+        j = cfg.start_jitter
+        dy, dz = rng.uniform(-j, j, size=2) if j > 0 else (0.0, 0.0)
+        return np.array([0.0, dy, 0.5 * CORRIDOR_HEIGHT + dz])
 
     def step(self, action) -> tuple[Observation, float, bool, bool, Events]:
         """Apply ``action = (vy, vz)`` in [-1, 1]^2 for one control period.
@@ -234,8 +252,9 @@ class CorridorSim:
             success=success,
             action_clipped=clipped,
         )
-        terminated = collision or success
-        truncated = not terminated and self._steps >= cfg.step_cap
+        # finish="truncate": the flight ends at the finish line, but a TD target bootstraps beyond it
+        terminated = collision or (success and cfg.finish == "terminal")
+        truncated = not terminated and (success or self._steps >= cfg.step_cap)
         self._done = terminated or truncated
         reward = REWARD_COLLISION if collision else REWARD_STEP
         return Observation(rgb, depth, self._imu()), reward, terminated, truncated, self._events
@@ -272,6 +291,19 @@ class CorridorSim:
         if abs(y) + r > HALF_WIDTH or z - r < 0.0 or z + r > CORRIDOR_HEIGHT:
             return SHELL
         return NO_OBSTACLE
+
+    def is_free(self, position) -> bool:
+        """Whether the UAV's sphere at ``position`` (x, y, z in m) touches nothing (no obstacle, wall, floor or
+        ceiling); the UAV itself does not move."""
+        self._check_open()
+        saved = self._position
+        self._position = np.asarray(position, dtype=float)
+        try:
+            hit = self._contact()
+        finally:
+            self._position = saved
+            p.resetBasePositionAndOrientation(self._world.uav, PARKED, (0, 0, 0, 1), physicsClientId=self._client)
+        return hit == NO_OBSTACLE
 
     def _obstacle_in_front(self, depth: np.ndarray, seg: np.ndarray) -> bool:
         """Any obstacle pixel nearer than ``side_range`` in the frame taken at the contact."""

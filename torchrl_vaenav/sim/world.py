@@ -18,7 +18,7 @@ from torchrl_vaenav.sim.geometry import CORRIDOR_HEIGHT, CORRIDOR_LENGTH, HALF_W
 from torchrl_vaenav.sim.layouts import N_TEXTURE_STYLES, Layout
 
 SHELL_X0 = -2.0  # m: the shell starts behind the start line ...
-SHELL_X1 = CORRIDOR_LENGTH + 3.0  # ... and ends with an end wall beyond the finish line
+SHELL_X1 = CORRIDOR_LENGTH + 3.0  # ... and ends with an end wall beyond the finish line (SimConfig.end_wall_x)
 SHELL_THICKNESS = 0.1  # m
 CELL = 1.0  # m, size of a checker cell on walls, floor and ceiling
 SEGMENT = 4.0  # m: the shell is cut into 4 m pieces; TinyRenderer fills long triangles slowly
@@ -117,6 +117,7 @@ class World:
     uav: int
     marker: int
     meshes: bool = True
+    end_x: float = SHELL_X1  # the end wall's x (m)
 
     def remove_obstacles(self) -> None:
         for bodies in self.obstacle_bodies:
@@ -139,13 +140,14 @@ def _panel(cid: int, corners, texture: int, inward) -> int:
     return body
 
 
-def build_shell(cid: int, style: int, *, meshes: bool = True) -> list[int]:
+def build_shell(cid: int, style: int, *, meshes: bool = True, end_x: float = SHELL_X1) -> list[int]:
     """Floor, ceiling and side walls (1 m checker cells: depth cues by perspective), back and end walls.
 
-    ``meshes=False`` builds the surfaces from textured boxes instead (for the EGL renderer).
+    ``meshes=False`` builds the surfaces from textured boxes instead (for the EGL renderer); the end wall
+    stands at ``end_x`` (m).
     """
     wall_tex, floor_tex, ceil_tex = (p.loadTexture(f, physicsClientId=cid) for f in texture_files(style))
-    x0, x1, w, h = SHELL_X0, SHELL_X1, HALF_WIDTH, CORRIDOR_HEIGHT
+    x0, x1, w, h = SHELL_X0, end_x, HALF_WIDTH, CORRIDOR_HEIGHT
     _quad_or_panel = _quad if meshes else _panel
     bodies = []
     for a in np.arange(x0, x1, SEGMENT):
@@ -184,9 +186,10 @@ def build_obstacles(cid: int, layout: Layout) -> tuple[list[list[int]], dict[int
     return per_slot, body_to_slot
 
 
-def build_world(cid: int, layout: Layout, *, uav_radius: float, meshes: bool = True) -> World:
-    """Build the shell, the obstacles, the UAV's collision sphere and the chase-view marker."""
-    shell = build_shell(cid, layout.texture_style, meshes=meshes)
+def build_world(cid: int, layout: Layout, *, uav_radius: float, meshes: bool = True, end_x: float = SHELL_X1) -> World:
+    """Build the shell (its end wall at ``end_x``), the obstacles, the UAV's collision sphere and the chase-view
+    marker."""
+    shell = build_shell(cid, layout.texture_style, meshes=meshes, end_x=end_x)
     per_slot, body_to_slot = build_obstacles(cid, layout)
     col = p.createCollisionShape(p.GEOM_SPHERE, radius=uav_radius, physicsClientId=cid)
     # TinyRenderer draws the collision shape of a body without a visual one, so the UAV's sphere
@@ -194,7 +197,7 @@ def build_world(cid: int, layout: Layout, *, uav_radius: float, meshes: bool = T
     uav = p.createMultiBody(0, col, -1, basePosition=PARKED, physicsClientId=cid)
     vis = p.createVisualShape(p.GEOM_SPHERE, radius=uav_radius, rgbaColor=(0.9, 0.1, 0.1, 1), physicsClientId=cid)
     marker = p.createMultiBody(0, -1, vis, basePosition=PARKED, physicsClientId=cid)
-    return World(cid, layout, shell, per_slot, body_to_slot, uav, marker, meshes)
+    return World(cid, layout, shell, per_slot, body_to_slot, uav, marker, meshes, end_x)
 
 
 def set_layout(world: World, layout: Layout) -> None:
@@ -204,6 +207,6 @@ def set_layout(world: World, layout: Layout) -> None:
     if layout.texture_style != world.layout.texture_style:
         for b in world.shell:
             p.removeBody(b, physicsClientId=cid)
-        world.shell = build_shell(cid, layout.texture_style, meshes=world.meshes)
+        world.shell = build_shell(cid, layout.texture_style, meshes=world.meshes, end_x=world.end_x)
     world.obstacle_bodies, world.body_to_slot = build_obstacles(cid, layout)
     world.layout = layout

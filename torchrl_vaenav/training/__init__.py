@@ -18,7 +18,7 @@ from torchrl_vaenav.training.td3 import (
     make_vae,
     train,
 )
-from torchrl_vaenav.training.vae_pretrain import collect_frames, depth_figure, fit_vae
+from torchrl_vaenav.training.vae_pretrain import collect_frames, collect_pose_frames, depth_figure, fit_vae
 
 __all__ = [
     "LoadedAgent",
@@ -26,6 +26,7 @@ __all__ = [
     "Trainer",
     "buffer_keys",
     "collect_frames",
+    "collect_pose_frames",
     "depth_error_by_obstacle",
     "depth_figure",
     "fit_vae",

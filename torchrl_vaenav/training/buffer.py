@@ -13,6 +13,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
+from torchrl.data.postprocs import MultiStep
 
 from torchrl_vaenav import keys
 from torchrl_vaenav.models import ModelSpec
@@ -23,14 +24,37 @@ WORKER = "worker"  # int64 [1]: which of the collector's envs produced the trans
 DONE_KEYS = (("next", "reward"), ("next", "done"), ("next", "terminated"))
 
 
-def loss_keys(spec: ModelSpec) -> list:
-    """What TD3Loss reads from a sample."""
-    return [spec.state_key, keys.ACTION, ("next", spec.state_key), *DONE_KEYS]
+STEPS = "steps_to_next_obs"  # MultiStep's output, which TorchRL's TD(0) target reads: gamma ** steps
 
 
-def buffer_keys(spec: ModelSpec) -> list:
+def loss_keys(spec: ModelSpec, *, n_steps: int = 1) -> list:
+    """What TD3Loss reads from a sample (with n-step returns, also how many steps its next state lies ahead)."""
+    return [spec.state_key, keys.ACTION, ("next", spec.state_key), *DONE_KEYS, *([STEPS] if n_steps > 1 else [])]
+
+
+def n_step_returns(batch: TensorDictBase, *, gamma: float, n_steps: int) -> TensorDictBase:
+    """TorchRL's :class:`~torchrl.data.postprocs.MultiStep` on a collector batch (time last): the reward becomes
+    the discounted sum of up to ``n_steps`` rewards, ``("next", ...)`` the observation that many steps ahead
+    (fewer at an episode's end or the batch's), and ``steps_to_next_obs`` says how many.
+
+    MultiStep (torchrl 0.15) leaves ``("next", "done"/"terminated"/"truncated")`` at the first step of the
+    window, so a window that ends its episode early would bootstrap from the terminal observation; they are
+    set here to those of the window's last step.
+    """
+    out = MultiStep(gamma=gamma, n_steps=n_steps)(batch)
+    last = torch.arange(batch.shape[-1]).expand(batch.shape) + out[STEPS].reshape(batch.shape) - 1
+    for key in ("done", "terminated", "truncated"):
+        if ("next", key) in batch.keys(True):
+            flag = batch["next", key]
+            out["next", key] = flag.reshape(batch.shape).gather(-1, last).reshape(flag.shape)
+    return out
+
+
+def buffer_keys(spec: ModelSpec, *, n_steps: int = 1) -> list:
     """What the buffer keeps: pixels and depth once, the losses' inputs, episode starts, the worker."""
     common = [keys.PIXELS, keys.DEPTH, keys.IMU, keys.ACTION, IS_INIT, WORKER, *DONE_KEYS]
+    if n_steps > 1:
+        common.append(STEPS)
     if spec.features:
         return [*common, spec.state_key, ("next", spec.state_key)]
     return [*common, ("next", keys.PIXELS)]
@@ -42,9 +66,9 @@ def make_replay_buffer(capacity: int) -> TensorDictReplayBuffer:
     return TensorDictReplayBuffer(storage=LazyTensorStorage(capacity))
 
 
-def store(buffer: TensorDictReplayBuffer, batch: TensorDictBase, spec: ModelSpec) -> int:
+def store(buffer: TensorDictReplayBuffer, batch: TensorDictBase, spec: ModelSpec, *, n_steps: int = 1) -> int:
     """Write a flat collector batch, keeping only :func:`buffer_keys`, depth as float16."""
-    kept = batch.select(*buffer_keys(spec))
+    kept = batch.select(*buffer_keys(spec, n_steps=n_steps))
     kept[keys.DEPTH] = kept[keys.DEPTH].half()
     buffer.extend(kept)
     return kept.numel()
@@ -124,9 +148,13 @@ def refresh_states(
     key = spec.state_key
     done = data["next", "done"][order].reshape(n)
     next_state = data["next", key][order].clone()
-    # within an episode of one env, the next state is the following state
-    follows = torch.nonzero(~done[:-1] & ~first_of_env[1:]).flatten()
-    next_state[follows] = state[follows + 1].to(next_state.dtype)
+    # within an episode of one env, the next state is the state `steps` transitions later (the following one
+    # without n-step returns)
+    steps = data[STEPS][order].reshape(n) if STEPS in data.keys() else torch.ones(n, dtype=torch.int64)
+    ahead = torch.arange(n) + steps
+    candidates = torch.nonzero(~done & (ahead < n)).flatten()
+    follows = candidates[worker[ahead[candidates]] == worker[candidates]]
+    next_state[follows] = state[ahead[follows]].to(next_state.dtype)
     data[key][order] = state.to(data[key].dtype)
     data["next", key][order] = next_state
     return n

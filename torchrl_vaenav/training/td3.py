@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 
 from torchrl_vaenav import hardware, keys
 from torchrl_vaenav.agent_io import CHECKPOINT_KIND
-from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, write_text_atomic
+from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, load_vae, save_checkpoint, write_text_atomic
 from torchrl_vaenav.config import TrainConfig, resolve_device, validate
 from torchrl_vaenav.envs.factory import EPISODE_REWARD, make_base_env, make_env, make_state_transforms
 from torchrl_vaenav.evaluation import fly_policy, summarise
@@ -64,8 +64,10 @@ MAX_SKIPPED_IN_A_ROW = 50  # non-finite updates in a row (VAE or TD3) before tra
 
 # ------------------------------------------------------------------------------------------- factories
 def make_vae(cfg: TrainConfig, device: torch.device) -> ConvVAE | None:
-    """The VAE trained beside TD3, or ``None`` for a model that reads pixels."""
-    return ConvVAE().to(device) if model_spec(cfg.model.name).uses_vae else None
+    """The VAE trained beside TD3 (fresh, or ``vae.init``'s), or ``None`` for a model that reads pixels."""
+    if not model_spec(cfg.model.name).uses_vae:
+        return None
+    return (ConvVAE() if cfg.vae.init is None else load_vae(cfg.vae.init)).to(device)
 
 
 def make_td3_agent(cfg: TrainConfig, env, device: torch.device):
@@ -136,7 +138,7 @@ def make_collector(
     seeds = np.random.SeedSequence([cfg.seed, frames_done]).generate_state(cc.num_workers)
     return WorkerCollection(
         policy,
-        make_base_env=functools.partial(make_base_env, cfg),
+        make_base_env=functools.partial(make_base_env, cfg, training=True),
         make_env=functools.partial(_make_env_for, cfg),
         transforms=functools.partial(make_state_transforms, cfg, vae),
         vae=vae,
@@ -149,7 +151,7 @@ def make_collector(
 
 
 def _make_env_for(cfg: TrainConfig, seed: int, vae: ConvVAE | None):
-    return make_env(cfg, vae, seed=seed)
+    return make_env(cfg, vae, seed=seed, training=True)
 
 
 # ------------------------------------------------------------------------------------------- bookkeeping
@@ -244,7 +246,7 @@ class Trainer:
         torch.manual_seed(cfg.seed)  # the env's simulator has its own generator, seeded by make_env
         self.device = resolve_device(cfg.device)  # networks and updates; envs and the buffer stay on the CPU
         self.vae = make_vae(cfg, self.device)
-        self.env = make_env(cfg, self.vae, seed=cfg.seed)
+        self.env = make_env(cfg, self.vae, seed=cfg.seed, training=True)
         self.actor, self.qvalue, self.explore = make_td3_agent(cfg, self.env, self.device)
         self.loss, self.target = make_loss(cfg, self.actor, self.qvalue, self.env.action_spec, self.device)
         self.optimizers = make_optimizers(cfg, self.loss, self.vae)
@@ -257,7 +259,7 @@ class Trainer:
                 self.vae, beta=cfg.vae.beta, far=self.env.base_env.config.far, generator=self.vae_rng
             ).to(self.device)
         self.buffer: TensorDictReplayBuffer = rb.make_replay_buffer(cfg.replay_buffer.capacity)
-        self.td3_keys = loss_keys(self.spec)
+        self.td3_keys = loss_keys(self.spec, n_steps=cfg.optim.n_steps)
         self.counters, self.timing = Counters(), Timing()
         self.history: dict[str, list] = {"flight_reward": [], "flight_distance": [], "flight_passed": [], "eval": []}
         self.last_eval = self.best_eval = None
@@ -411,7 +413,9 @@ class Trainer:
 
     def _vae_trainable(self) -> bool:
         frozen_at = self.cfg.vae.freeze_after
-        return self.vae is not None and (frozen_at is None or self.counters.vae_updates < frozen_at)
+        return (
+            self.vae is not None and self.cfg.vae.train and (frozen_at is None or self.counters.vae_updates < frozen_at)
+        )
 
     def _refresh(self) -> None:
         with self.timing("refresh"):
@@ -468,6 +472,7 @@ class Trainer:
         eval_due = Every(cfg.eval.every_frames, c.frames)
         ckpt_due = Every(cfg.checkpoint_every, c.frames)
         refresh_due = Every(cfg.vae.refresh_every, c.frames)
+        n_steps = cfg.optim.n_steps
         bar = self._progress_bar()
         losses: dict = {}
         t_loop = t_collect = time.perf_counter()
@@ -477,8 +482,8 @@ class Trainer:
                 for data in collector:
                     self.timing.collect += time.perf_counter() - t_collect
                     data[WORKER] = collector.worker_ids(data)
+                    c.frames += rb.store(self.buffer, self._transitions(data).reshape(-1), self.spec, n_steps=n_steps)
                     data = data.reshape(-1)
-                    c.frames += rb.store(self.buffer, data, self.spec)
                     bar.update(data.numel())
                     self._count_flights(data)
                     if len(self.buffer) >= start_after:
@@ -503,6 +508,11 @@ class Trainer:
                 collector.shutdown()
         self.save()
         return self._finish(interrupted=stop.requested)
+
+    def _transitions(self, data):
+        """What a collector batch stores: its transitions, or with ``optim.n_steps`` > 1 their n-step returns."""
+        n = self.cfg.optim.n_steps
+        return data if n == 1 else rb.n_step_returns(data, gamma=self.cfg.optim.gamma, n_steps=n)
 
     def _updates(self, vae_earned: int, td3_earned: int, stop) -> dict:
         """A batch's VAE updates, then its TD3 updates; with ``vae.concurrent`` the VAE's run on a second thread
@@ -550,7 +560,7 @@ class Trainer:
         if self.vae is None:
             return losses
         c = self.counters
-        if not c.vae_warm:
+        if not c.vae_warm and self.cfg.vae.train:
             with self.timing("vae"):
                 for _ in range(self.cfg.vae.warmup_updates):
                     losses.update(self._vae_update())

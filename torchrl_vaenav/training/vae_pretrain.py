@@ -17,6 +17,7 @@ from torchrl_vaenav import keys
 from torchrl_vaenav.models import ConvVAE
 from torchrl_vaenav.objectives import VAELoss
 from torchrl_vaenav.sim import CorridorSim, ReferencePolicy
+from torchrl_vaenav.sim.geometry import CORRIDOR_HEIGHT, CORRIDOR_LENGTH, HALF_WIDTH
 from torchrl_vaenav.sim.layouts import LayoutSpec
 
 NEXT_OBSTACLE, AHEAD = keys.NEXT_OBSTACLE, keys.AHEAD  # what collect_frames adds to each frame
@@ -65,6 +66,56 @@ def collect_frames(
         {
             keys.PIXELS: torch.from_numpy(np.stack(pixels)),
             keys.DEPTH: torch.from_numpy(np.stack(depth)),
+            NEXT_OBSTACLE: torch.tensor(nxt),
+            AHEAD: torch.tensor(ahead, dtype=torch.float32),
+        },
+        batch_size=[frames],
+    )
+
+
+def collect_pose_frames(
+    frames: int,
+    *,
+    layout: LayoutSpec = "train",
+    seed: int = 0,
+    new_layout_every: int = 50,
+    progress: bool = True,
+) -> TensorDict:
+    """Render the camera from poses drawn uniformly over the free space of the whole corridor (x in [0, 36) m,
+    y and z across it), with no policy flying: every obstacle is seen from every distance equally often.
+
+    For a layout drawn at each reset (``random``, ``shuffled``) a new corridor is drawn every
+    ``new_layout_every`` frames. Returns the same entries as :func:`collect_frames`.
+    """
+    if frames < 1:
+        raise ValueError(f"frames must be at least 1, got {frames}")
+    if new_layout_every < 1:
+        raise ValueError(f"new_layout_every must be at least 1, got {new_layout_every}")
+    sim = CorridorSim(layout=layout, seed=seed)
+    rng = np.random.default_rng(seed)
+    far, radius = sim.config.far, sim.config.uav_radius
+    pixels, depth, nxt, ahead = [], [], [], []
+    bar = tqdm(total=frames, desc="rendering poses", disable=not progress, leave=False)
+    while len(pixels) < frames:
+        if len(pixels) % new_layout_every == 0:
+            sim.reset()
+        position = rng.uniform((0.0, -HALF_WIDTH, 0.0), (CORRIDOR_LENGTH, HALF_WIDTH, CORRIDOR_HEIGHT))
+        if not sim.is_free(position):
+            continue
+        rgb, d = sim.render_camera(position)
+        x = position[0]
+        upcoming = [o for o in sim.layout.obstacles if o.x1 + radius >= x]
+        pixels.append(rgb.transpose(2, 0, 1))
+        depth.append(d[None] / far)
+        nxt.append(upcoming[0].id if upcoming else 0)
+        ahead.append(upcoming[0].x0 - x if upcoming else np.inf)
+        bar.update(1)
+    bar.close()
+    sim.close()
+    return TensorDict(
+        {
+            keys.PIXELS: torch.from_numpy(np.stack(pixels)),
+            keys.DEPTH: torch.from_numpy(np.stack(depth).astype(np.float32)),
             NEXT_OBSTACLE: torch.tensor(nxt),
             AHEAD: torch.tensor(ahead, dtype=torch.float32),
         },

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# One lane of the whole-corridor screens (docs/training.md, "Whole-corridor levers"): for one seed, each lever
+# at the screening budget, one after another (resumable, like scripts/study.sh). Two lanes (seeds 0 and 1) fit
+# two cores with one torch thread each:
+#
+#   OMP_NUM_THREADS=1 bash scripts/screen.sh 0 &  OMP_NUM_THREADS=1 bash scripts/screen.sh 1 &
+#
+# SCREENS picks levers (default: all, in the order below). The frozen-VAE levers wait for runs/vae_spread/vae.pt
+# (python recipes/fit_vae.py --poses spread --out runs/vae_spread).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+seed=${1:?usage: scripts/screen.sh SEED}
+BUDGET="collector.total_frames=10000 collector.init_random_frames=2000 vae.warmup_updates=200 vae.concurrent=false"
+BUDGET+=" eval.every_frames=2500 eval.final_flights=0 logger.backend=csv"
+VAE=runs/vae_spread/vae.pt
+declare -A LEVER=(
+    [base]=""
+    [spread]="env.start_spread=0.5"
+    [trunc]="env.finish=truncate"
+    [frozen]="vae.init=$VAE vae.train=false"
+    [nstep]="optim.n_steps=3"
+    [best]="env.start_spread=0.5 env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
+)
+for lever in ${SCREENS:-base spread trunc frozen best nstep}; do
+    if [[ ${LEVER[$lever]} == *"$VAE"* ]]; then
+        while [[ ! -f $VAE ]]; do sleep 30; done
+    fi
+    tag=s10k${lever:+_$lever}
+    [[ $lever == base ]] && tag=s10k
+    STUDY_RUNS="stm:$seed" STUDY_TAG=$tag STUDY_EXTRA="$BUDGET ${LEVER[$lever]}" STUDY_BEST_LAYOUTS="train" \
+        bash scripts/study.sh
+done

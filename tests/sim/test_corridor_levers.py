@@ -1,0 +1,118 @@
+"""The simulator's whole-corridor options: spread starts, the finish as a truncation, shuffled layouts."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from torchrl_vaenav.sim import CorridorSim, ReferencePolicy
+from torchrl_vaenav.sim.config import SimConfig
+from torchrl_vaenav.sim.geometry import CORRIDOR_HEIGHT, CORRIDOR_LENGTH, HALF_WIDTH
+from torchrl_vaenav.sim.layouts import TRAIN_ORDER, make_layout
+from torchrl_vaenav.sim.obstacles import OBSTACLES
+
+
+def fly_reference(sim):
+    policy = ReferencePolicy()
+    while True:
+        out = sim.step(policy(sim))
+        if sim.done:
+            return out
+
+
+def test_spread_starts_lie_mid_gap_before_a_later_slot(make_sim):
+    sim = make_sim(seed=0, start_spread=1.0)
+    obstacles = sim.layout.obstacles
+    gaps = {0.5 * (a.x1 + b.x0) for a, b in itertools.pairwise(obstacles)}
+    starts = []
+    for _ in range(60):
+        sim.reset()
+        x, y, z = sim.position
+        starts.append(x)
+        assert any(abs(x - g) < 1e-9 for g in gaps), f"x = {x} is not the middle of a gap"
+        assert abs(y) < HALF_WIDTH - sim.config.uav_radius and sim.config.uav_radius < z < CORRIDOR_HEIGHT
+        assert sim.is_free(sim.position)
+    assert len(set(starts)) >= 6, "starts cover most of the slots 2..9"
+
+
+def test_spread_share_and_the_default_start_line(make_sim):
+    sim = make_sim(seed=1, start_spread=0.5)
+    at_line = 0
+    for _ in range(200):
+        sim.reset()
+        at_line += sim.position[0] == 0.0
+    assert 70 <= at_line <= 130, f"{at_line} of 200 flights at the start line with start_spread=0.5"
+    # start_spread=0 draws nothing more than before: the same starts as a simulator built without the option
+    a, b = make_sim(seed=3), make_sim(seed=3, start_spread=0.0)
+    for _ in range(5):
+        a.reset(), b.reset()
+        assert a.position[0] == 0.0 and np.array_equal(a.position, b.position)
+
+
+def test_finish_truncates_and_moves_the_end_wall():
+    terminal, truncate = CorridorSim(seed=0), CorridorSim(seed=0, finish="truncate")
+    try:
+        for sim in (terminal, truncate):
+            sim.reset()
+        _, reward, term, trunc, events = fly_reference(terminal)
+        assert events.success and term and not trunc
+        _, reward, term, trunc, events = fly_reference(truncate)
+        assert events.success and trunc and not term and reward > 0
+        assert terminal.config.end_wall_x == CORRIDOR_LENGTH + 3.0
+        assert truncate.config.end_wall_x > CORRIDOR_LENGTH + truncate.config.far
+        # from the finish line the end wall is 3 m ahead in the terminal corridor, out of range in the other
+        at_finish = (CORRIDOR_LENGTH, 0.0, 2.5)
+        centre = slice(30, 42), slice(80, 98)
+        assert terminal.render_camera(at_finish)[1][centre].max() < 3.1
+        assert truncate.render_camera(at_finish)[1][centre].min() >= truncate.config.far - 1e-3
+    finally:
+        terminal.close()
+        truncate.close()
+
+
+def test_shuffled_layout_changes_order_only(make_sim):
+    sim = make_sim(seed=0, layout="shuffled")
+    orders = set()
+    for _ in range(5):
+        sim.reset()
+        layout = sim.layout
+        orders.add(layout.order)
+        assert sorted(layout.order) == list(TRAIN_ORDER)
+        assert layout.texture_style == 0
+        for o in layout.obstacles:
+            assert o.dy == 0.0 and o.colour == OBSTACLES[o.id].colour
+    assert len(orders) > 1, "a new order at each reset"
+    fixed = make_sim(seed=5, layout="shuffled", layout_seed=7)
+    first = fixed.layout.order
+    fixed.reset()
+    assert fixed.layout.order == first == make_layout("shuffled", np.random.default_rng(7)).order
+
+
+def test_is_free(make_sim):
+    sim = make_sim(seed=0)
+    sim.reset()
+    before = sim.position
+    o1 = sim.layout.obstacles[0]
+    wall = next(b for b in o1.boxes if b.rect.y1 - b.rect.y0 > 0.5)
+    assert not sim.is_free(wall.centre)
+    assert sim.is_free((1.0, 0.0, 2.5))
+    assert not sim.is_free((1.0, HALF_WIDTH - 0.05, 2.5)), "touching the side wall"
+    assert np.array_equal(sim.position, before), "the UAV did not move"
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("start_spread", 1.5, "start_spread must be a share in \\[0, 1\\]"),
+        ("start_spread", -0.1, "start_spread must be a share"),
+        ("finish", "bonus", "finish must be one of \\['terminal', 'truncate'\\]"),
+    ],
+)
+def test_bad_lever_values(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        SimConfig(**{field: value})
+
+
+def test_shuffled_needs_a_generator():
+    with pytest.raises(ValueError, match="'shuffled' layout needs a numpy Generator"):
+        make_layout("shuffled")

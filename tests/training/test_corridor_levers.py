@@ -1,0 +1,145 @@
+"""Training options for the whole corridor: n-step returns, a pretrained frozen VAE, spread training starts."""
+
+import pytest
+import torch
+from smoke import smoke
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.postprocs import MultiStep
+
+from torchrl_vaenav import keys
+from torchrl_vaenav.checkpoint import save_vae
+from torchrl_vaenav.config import validate
+from torchrl_vaenav.models import ConvVAE, model_spec
+from torchrl_vaenav.training import Trainer, buffer_keys, collect_pose_frames, make_env
+from torchrl_vaenav.training.buffer import STEPS, loss_keys, n_step_returns, refresh_states, stored
+
+
+def trajectory(done_at: int, length: int = 8) -> TensorDict:
+    done = torch.zeros(length, 1, dtype=torch.bool)
+    done[done_at] = True
+    return TensorDict(
+        {
+            "obs": torch.arange(length).float()[:, None],
+            "next": {
+                "obs": torch.arange(1, length + 1).float()[:, None],
+                "reward": torch.ones(length, 1),
+                "done": done.clone(),
+                "terminated": done.clone(),
+                "truncated": torch.zeros(length, 1, dtype=torch.bool),
+            },
+        },
+        [length],
+    )
+
+
+def test_n_step_returns_end_windows_at_the_episode_end():
+    out = n_step_returns(trajectory(done_at=4), gamma=0.5, n_steps=3)
+    assert out["next", "obs"].flatten().tolist() == [3, 4, 5, 5, 5, 8, 8, 8]
+    assert out[STEPS].flatten().tolist() == [3, 3, 3, 2, 1, 3, 2, 1]
+    assert out["next", "reward"].flatten().tolist() == [1.75, 1.75, 1.75, 1.5, 1.0, 1.75, 1.5, 1.0]
+    # steps 2..4 reach the terminal observation of step 4: no bootstrap from it
+    assert out["next", "terminated"].flatten().tolist() == [False, False, True, True, True, False, False, False]
+    assert out["next", "done"].flatten().tolist() == out["next", "terminated"].flatten().tolist()
+    # what TorchRL's MultiStep alone gives: the flags of each window's first step
+    raw = MultiStep(gamma=0.5, n_steps=3)(trajectory(done_at=4))
+    assert raw["next", "terminated"].flatten().tolist()[2:4] == [False, False]
+
+
+def test_n_step_returns_on_a_batch_of_workers():
+    batch = torch.stack([trajectory(done_at=1), trajectory(done_at=6)])  # [workers, time]
+    out = n_step_returns(batch, gamma=0.9, n_steps=2)
+    assert out["next", "terminated"][0].flatten().tolist()[:2] == [True, True]
+    assert out["next", "terminated"][1].flatten().tolist()[5:7] == [True, True]
+    assert out[STEPS][1].flatten().tolist() == [2, 2, 2, 2, 2, 2, 1, 1]
+
+
+def test_refresh_states_with_n_step_next_states(tmp_path):
+    torch.manual_seed(0)
+    cfg = smoke(tmp_path, "stm")
+    spec = model_spec("stm")
+    vae = ConvVAE()
+    env = make_env(cfg, vae, seed=0)
+    data = env.rollout(30, break_when_any_done=False)
+    env.close()
+    multi = n_step_returns(data, gamma=0.99, n_steps=3)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(64), batch_size=4)
+    buffer.extend(multi.select(*buffer_keys(spec, n_steps=3), strict=False))
+    with torch.no_grad():
+        for p in vae.encoder.parameters():
+            p.mul_(1.5)
+    env = make_env(cfg, vae, seed=0)
+    actions = iter(data[keys.ACTION])
+    fresh = env.rollout(30, policy=lambda td: td.set(keys.ACTION, next(actions)), break_when_any_done=False)
+    env.close()
+    fresh_multi = n_step_returns(fresh, gamma=0.99, n_steps=3)
+    refresh_states(buffer, vae.encoder, spec)
+    kept = stored(buffer)
+    assert torch.allclose(kept[keys.STATE][:30], fresh[keys.STATE], atol=1e-4)
+    # every next state that is a later stored state is refreshed (the last windows of the rollout keep theirs)
+    steps = kept[STEPS][:30].flatten()
+    inside = ~kept["next", "done"][:30].flatten() & (torch.arange(30) + steps < 30)
+    assert inside.sum() > 10
+    assert torch.allclose(kept["next", keys.STATE][:30][inside], fresh_multi["next", keys.STATE][inside], atol=1e-4)
+    assert STEPS in loss_keys(spec, n_steps=3) and STEPS not in loss_keys(spec)
+
+
+def test_n_step_training_stores_steps(tmp_path):
+    trainer = Trainer(smoke(tmp_path, "single", **{"optim.n_steps": 3}))
+    try:
+        result = trainer.run()
+        steps = stored(trainer.buffer)[STEPS]
+        assert result.counters.td3_updates > 0
+        assert set(steps.unique().tolist()) <= {1, 2, 3} and (steps == 3).float().mean() > 0.5
+    finally:
+        trainer.close()
+
+
+def test_a_frozen_pretrained_vae_never_changes(tmp_path):
+    vae = ConvVAE()
+    with torch.no_grad():
+        for p in vae.parameters():
+            p.add_(0.01)
+    path = save_vae(tmp_path / "vae.pt", vae)
+    trainer = Trainer(smoke(tmp_path, "stm", **{"vae.init": str(path), "vae.train": False}))
+    try:
+        result = trainer.run()
+        assert result.counters.vae_updates == 0 and result.counters.td3_updates > 0
+        for name, value in vae.state_dict().items():
+            assert torch.equal(trainer.vae.state_dict()[name], value), name
+    finally:
+        trainer.close()
+
+
+def test_only_training_envs_spread_their_starts(tmp_path):
+    trainer = Trainer(smoke(tmp_path, "single", **{"env.start_spread": 0.5, "env.finish": "truncate"}))
+    try:
+        assert trainer.env.base_env.config.start_spread == 0.5
+        trainer.evaluate(1)
+        assert trainer.eval_env.base_env.config.start_spread == 0.0
+        assert trainer.eval_env.base_env.config.finish == "truncate"
+    finally:
+        trainer.close()
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "match"),
+    [
+        ("vae.train", False, "vae.train=false freezes the VAE from the start: give the VAE to freeze with vae.init"),
+        ("vae.init", "no/such/vae.pt", "vae.init: no file at 'no/such/vae.pt'"),
+        ("env.start_spread", 2.0, "env.start_spread must be a share in \\[0, 1\\]"),
+        ("env.finish", "bonus", "env.finish: unknown 'bonus'; accepted: \\['terminal', 'truncate'\\]"),
+        ("optim.n_steps", 0, "optim.n_steps must be a finite integer > 0"),
+    ],
+)
+def test_bad_lever_configs(tmp_path, path, value, match):
+    with pytest.raises(ValueError, match=match):
+        validate(smoke(tmp_path, **{path: value}))
+
+
+def test_pose_frames_cover_the_corridor():
+    data = collect_pose_frames(120, seed=0, progress=False)
+    assert data[keys.PIXELS].shape == (120, 3, 72, 178) and data[keys.DEPTH].dtype == torch.float32
+    obstacles = data[keys.NEXT_OBSTACLE]
+    assert len(set(obstacles.tolist())) >= 8, "frames before most obstacles"
+    assert float(data[keys.DEPTH].max()) <= 1.0
