@@ -19,6 +19,7 @@ from torchrl_vaenav.checkpoint import write_text_atomic
 from torchrl_vaenav.evaluation.figures import training_curves
 from torchrl_vaenav.evaluation.stats import seed_aggregate
 from torchrl_vaenav.evaluation.study import (
+    BEST,
     PAPER_REARRANGED_STM_RATE,
     PAPER_TRAIN,
     REFERENCE,
@@ -237,6 +238,19 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None)
         if per_obstacle:
             lines += ["Per obstacle, in flight order: times avoided of 100 flights (rate R_n), mean over seeds.", ""]
             lines += [*per_obstacle, ""]
+    best = [(f, t) for f, t in families if len(summary_table(groups, BEST + f)) > 2]
+    if best:
+        lines += [
+            "## Checkpoint selection: best.pt beside latest.pt",
+            "",
+            "Each run's `best.pt` is the checkpoint with the highest Eq. 2 on its periodic evaluation (10 flights, "
+            "start seeds 10000+, never the test seeds); `latest.pt` is where training ended. Both are flown on the "
+            "same 100 test flights (`python recipes/evaluate.py RUN/best.pt ...`; `STUDY_BEST_LAYOUTS` in "
+            "scripts/study.sh). The tables above score `latest.pt`.",
+            "",
+        ]
+        for family, title in best:
+            lines += [f"### {title}: best.pt", "", *summary_table(groups, BEST + family), ""]
     budgets = budget_table(trained, "train")
     if len(budgets) > 2:
         lines += [

@@ -5,6 +5,8 @@
 #
 #   OMP_NUM_THREADS=1 bash scripts/screen.sh 0 &  OMP_NUM_THREADS=1 bash scripts/screen.sh 1 &
 #
+# Runs land in runs/screens/stm_s10k[_<lever>]__<seed>; `python recipes/report.py --collect runs/screens
+# --study results/screens --out docs/screens.md --img docs/img/screens` reports them.
 # SCREENS picks levers (default: all, in the order below). The frozen-VAE levers wait for runs/vae_spread/vae.pt
 # (python recipes/fit_vae.py --poses spread --out runs/vae_spread).
 set -euo pipefail
@@ -21,12 +23,12 @@ declare -A LEVER=(
     [nstep]="optim.n_steps=3"
     [best]="env.start_spread=0.5 env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 )
-for lever in ${SCREENS:-base spread trunc frozen best nstep}; do
+for lever in ${SCREENS:-base spread best frozen trunc nstep}; do
     if [[ ${LEVER[$lever]} == *"$VAE"* ]]; then
         while [[ ! -f $VAE ]]; do sleep 30; done
     fi
     tag=s10k${lever:+_$lever}
     [[ $lever == base ]] && tag=s10k
-    STUDY_RUNS="stm:$seed" STUDY_TAG=$tag STUDY_EXTRA="$BUDGET ${LEVER[$lever]}" STUDY_BEST_LAYOUTS="train" \
+    STUDY_DIR=runs/screens STUDY_RUNS="stm:$seed" STUDY_TAG=$tag STUDY_EXTRA="$BUDGET ${LEVER[$lever]}" STUDY_BEST_LAYOUTS="train" \
         bash scripts/study.sh
 done

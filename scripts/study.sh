@@ -17,7 +17,7 @@
 #   # also fly best.pt (the checkpoint chosen on the periodic evaluation, seeds 10000+) into eval_best/:
 #   STUDY_BEST_LAYOUTS="train rearranged" bash scripts/study.sh
 #
-# Runs land in runs/study/<model><tag>__<seed>; evaluations in runs/study/<...>/eval/ (best.pt: eval_best/). `python recipes/report.py`
+# Runs land in runs/study/<model><tag>__<seed> (STUDY_DIR=... another folder); evaluations in runs/study/<...>/eval/ (best.pt: eval_best/). `python recipes/report.py`
 # copies the small artifacts to results/study/ and writes docs/results.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -31,7 +31,7 @@ FLIGHTS=${STUDY_FLIGHTS:-100}
 for run in $RUNS; do
     model=${run%%:*}
     seed=${run##*:}
-    dir="runs/study/${model}${TAG:+_$TAG}__${seed}"
+    dir="${STUDY_DIR:-runs/study}/${model}${TAG:+_$TAG}__${seed}"
     if [[ ! -f "$dir/result.json" ]]; then
         echo "== train $dir"
         # resume=true continues latest.pt when there is one, and starts from scratch when there is not

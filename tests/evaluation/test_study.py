@@ -13,6 +13,7 @@ from torchrl_vaenav.evaluation.study import (
     StudyWarning,
     collect_run,
     groups_of,
+    layout_family,
     load_study,
     run_summary,
     split_name,
@@ -74,6 +75,32 @@ def test_collect_load_and_summaries(tmp_path):
     assert s["times_avoided"][:4] == [4, 3, 3, 2] and s["order"] == TRAIN
     assert run_summary(study[0], "random") is None
     assert list(groups_of(study)) == ["stm"]
+
+
+def test_best_checkpoint_evaluations_are_kept_apart(tmp_path):
+    runs = tmp_path / "runs"
+    run = fake_run(runs, "stm__0", "stm", [3, 3, 1, 1])
+    (run / "eval_best").mkdir()
+    (run / "eval_best" / "train.records.json").write_text(records_to_json({"stm": records([9, 9, 9, 5])}))
+    collect_run(run, tmp_path / "study" / run.name)
+    (loaded,) = load_study(tmp_path / "study")
+    assert sorted(loaded.evals) == ["best-train", "rearranged", "train"]
+    assert run_summary(loaded, "train")["average_distance_m"] == pytest.approx(8.0)
+    assert run_summary(loaded, "best-train")["average_distance_m"] == pytest.approx(32.0)
+    assert layout_family("best-random-1001") == "best-random" and layout_family("random-1001") == "random"
+    out = tmp_path / "results.md"
+    done = subprocess.run(
+        [sys.executable, "recipes/report.py", "--study", tmp_path / "study", "--out", out, "--img", tmp_path / "i"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    text = out.read_text()
+    best = text.split("## Checkpoint selection: best.pt beside latest.pt")[1]
+    assert "### Train corridor (Tables 5-8): best.pt" in best and "| stm | 1 | 32.0 |" in best
+    assert "### Rearranged" not in best, "no best.pt evaluation on the rearranged corridor"
 
 
 def test_report_recipe_end_to_end(tmp_path):

@@ -36,6 +36,10 @@ PAPER_TRAIN = {
 }
 PAPER_REARRANGED_STM_RATE = 0.70  # section 4.6: "only the short-term memory model still has a 70% rate"
 PAPER_REARRANGED = {"stm": f"about {100 * PAPER_REARRANGED_STM_RATE:.0f}%"}  # the paper's rearranged figures
+# evaluations of a run's best.pt (chosen on the periodic evaluation, seeds 10000+) live in eval_best/; their
+# layout stems carry this prefix ("best-train"), those of latest.pt (eval/) none
+BEST = "best-"
+EVAL_FOLDERS = {"eval": "", "eval_best": BEST}
 
 
 @dataclass
@@ -102,11 +106,12 @@ def collect_run(run: str | Path, dest: str | Path, *, depth_frames=None) -> Path
             write_text_atomic(summary, json.dumps(data, indent=2))
     if (run / "csv" / "scalars").is_dir():
         shutil.copytree(run / "csv" / "scalars", dest / "scalars", dirs_exist_ok=True)
-    if (run / "eval").is_dir():
-        (dest / "eval").mkdir(exist_ok=True)
-        for path in (run / "eval").glob("*"):
-            if path.suffix in (".csv", ".md", ".json"):
-                _copy(path, dest / "eval" / path.name)
+    for folder in EVAL_FOLDERS:
+        if (run / folder).is_dir():
+            (dest / folder).mkdir(exist_ok=True)
+            for path in (run / folder).glob("*"):
+                if path.suffix in (".csv", ".md", ".json"):
+                    _copy(path, dest / folder / path.name)
     checkpoint = run / "latest.pt"
     if depth_frames is not None and checkpoint.is_file():
         from torchrl_vaenav.agent_io import load_agent
@@ -183,8 +188,9 @@ def load_run(folder: str | Path) -> StudyRun:
         raise ValueError("config.json or summary.json does not have the layout recipes/train.py writes")
     if group != REFERENCE:
         _check_scalars(folder)
-    for path in sorted((folder / "eval").glob("*.records.json")):
-        run.evals[path.name.removesuffix(".records.json")] = _records(folder, path)
+    for sub, prefix in EVAL_FOLDERS.items():
+        for path in sorted((folder / sub).glob("*.records.json")):
+            run.evals[prefix + path.name.removesuffix(".records.json")] = _records(folder, path)
     if (folder / "depth_by_obstacle.json").is_file():
         depth = _read_json(folder, "depth_by_obstacle.json")
         try:
@@ -226,10 +232,13 @@ def groups_of(runs: Sequence[StudyRun]) -> dict[str, list[StudyRun]]:
 
 def layout_family(stem: str) -> str:
     """``random-1001`` -> ``random``: held-out random corridors (one fixed corridor each) are pooled per run.
-    ``random`` alone (a training run's final evaluation, a new corridor every flight) is kept apart."""
+    ``random`` alone (a training run's final evaluation, a new corridor every flight) is kept apart. A best.pt
+    evaluation keeps its prefix: ``best-random-1001`` -> ``best-random``."""
+    prefix = BEST if stem.startswith(BEST) else ""
+    stem = stem.removeprefix(prefix)
     if stem.startswith("random-"):
-        return "random"
-    return "random-every-flight" if stem == "random" else stem
+        return prefix + "random"
+    return prefix + ("random-every-flight" if stem == "random" else stem)
 
 
 def run_summary(run: StudyRun, family: str) -> dict | None:
