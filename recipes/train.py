@@ -30,7 +30,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_vaenav.checkpoint import CheckpointError
+from torchrl_vaenav.checkpoint import CheckpointError, write_text_atomic
 from torchrl_vaenav.config import TrainConfig, error_line, validate
 from torchrl_vaenav.evaluation.tables import flight_summary_line
 from torchrl_vaenav.training import train
@@ -103,8 +103,10 @@ def main(cfg: DictConfig) -> None:
     if result.last_eval is not None and not result.interrupted:
         print(flight_summary_line(result.last_eval, title=f"final evaluation ({result.last_eval['flights']} flights)"))
     print(f"run directory: {Path(config.output_dir).resolve()}")
-    (Path(config.output_dir) / "result.json").write_text(
-        json.dumps({"counters": vars(c), "timing": vars(t), "last_eval": result.last_eval}, indent=2, default=str)
+    # written last and atomically: scripts/study.sh takes a result.json as "this run is finished"
+    write_text_atomic(
+        Path(config.output_dir) / "result.json",
+        json.dumps({"counters": vars(c), "timing": vars(t), "last_eval": result.last_eval}, indent=2, default=str),
     )
 
 
