@@ -21,9 +21,10 @@ declare -A LEVER=(
     [trunc]="env.finish=truncate"
     [frozen]="vae.init=$VAE vae.train=false"
     [nstep]="optim.n_steps=3"
+    [decay]="collector.exploration_final_scale=0.05"
     [best]="env.start_spread=0.5 env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 )
-for lever in ${SCREENS:-base spread best frozen trunc nstep}; do
+for lever in ${SCREENS:-base spread best frozen trunc nstep decay}; do
     if [[ ${LEVER[$lever]} == *"$VAE"* ]]; then
         while [[ ! -f $VAE ]]; do sleep 30; done
     fi

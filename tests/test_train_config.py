@@ -61,6 +61,12 @@ BAD = [  # (field, value, message)
     ("collector.init_random_frames", -1, f"collector.init_random_frames {INTEGER} >= 0"),
     ("collector.exploration", "eps", r"collector\.exploration: unknown 'eps'; accepted: \['gaussian', 'ou'\]"),
     ("collector.exploration_scale", -0.2, f"collector.exploration_scale {NUMBER} >= 0"),
+    ("collector.exploration_final_scale", -0.1, f"collector.exploration_final_scale {NUMBER} >= 0"),
+    (
+        "collector.exploration_final_scale",
+        0.5,
+        r"collector\.exploration_final_scale \(0\.5\) must be at most collector\.exploration_scale \(0\.2\)",
+    ),
     ("collector.num_workers", 0, f"collector.num_workers {INTEGER} > 0"),
     (
         "collector.num_workers",

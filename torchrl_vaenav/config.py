@@ -80,6 +80,9 @@ class CollectorConfig:
     init_random_frames: int = 3_000
     exploration: str = "gaussian"
     exploration_scale: float = 0.2
+    # the noise decays linearly from exploration_scale to this over total_frames (TorchRL's annealing); null keeps
+    # it constant. Needs the policy in the main process (backend=local, encode=main)
+    exploration_final_scale: float | None = None
     num_workers: int = 1  # envs collecting at once (frames_per_batch is split between them)
     backend: str = "local"  # local: TorchRL batched env in this process's collector; ray: RayCollector
     encode: str = "main"  # local backend: VAE encode in the main process (main) or in each worker (worker)
@@ -305,6 +308,19 @@ def _validate_collector(col: CollectorConfig) -> None:
     _positive("collector.init_random_frames", col.init_random_frames, integer=True, allow_zero=True)
     _positive("collector.exploration_scale", col.exploration_scale, allow_zero=True)
     _choice("collector.exploration", col.exploration, EXPLORATIONS)
+    final = col.exploration_final_scale
+    if final is not None:
+        _positive("collector.exploration_final_scale", final, allow_zero=True)
+        if final > col.exploration_scale:
+            raise ValueError(
+                f"collector.exploration_final_scale ({final!r}) must be at most collector.exploration_scale "
+                f"({col.exploration_scale!r}): the noise decays"
+            )
+        if col.backend != "local" or col.encode != "main":
+            raise ValueError(
+                "collector.exploration_final_scale anneals the policy of the main process: it needs "
+                "collector.backend=local and collector.encode=main"
+            )
 
 
 def _validate_optim(optim: OptimConfig) -> None:

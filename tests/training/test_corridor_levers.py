@@ -143,3 +143,28 @@ def test_pose_frames_cover_the_corridor():
     obstacles = data[keys.NEXT_OBSTACLE]
     assert len(set(obstacles.tolist())) >= 8, "frames before most obstacles"
     assert float(data[keys.DEPTH].max()) <= 1.0
+
+
+def test_exploration_noise_decays_over_the_run_and_after_a_resume(tmp_path):
+    changes = {"collector.exploration_final_scale": 0.05, "collector.total_frames": 200}
+    trainer = Trainer(smoke(tmp_path, "single", **changes))
+    noise = trainer.explore[-1]
+    try:
+        assert float(noise.sigma) == 1.0
+        trainer.run()
+        # 200 frames of 200: the noise's std went from 0.2 to 0.05
+        assert float(noise.sigma) * float(noise.std) == pytest.approx(0.05, abs=1e-5)
+    finally:
+        trainer.close()
+    half = Trainer(smoke(tmp_path, "single", **{**changes, "collector.total_frames": 400, "resume": True}))
+    try:
+        # resumed at 200 of 400 frames: half way from 0.2 to 0.05
+        assert float(half.explore[-1].sigma) * 0.2 == pytest.approx(0.125, abs=1e-5)
+    finally:
+        half.close()
+
+
+def test_annealed_exploration_needs_the_policy_in_the_main_process(tmp_path):
+    cfg = smoke(tmp_path, **{"collector.exploration_final_scale": 0.0, "collector.encode": "worker"})
+    with pytest.raises(ValueError, match="needs collector.backend=local and collector.encode=main"):
+        validate(cfg)

@@ -101,20 +101,37 @@ def make_agent(name: str, action_spec: TensorSpec, *, frames: int = 4):
     return actor, qvalue
 
 
-def make_exploration(actor, action_spec: TensorSpec, *, kind: str = "gaussian", scale: float = 0.2):
+def make_exploration(
+    actor,
+    action_spec: TensorSpec,
+    *,
+    kind: str = "gaussian",
+    scale: float = 0.2,
+    final_scale: float | None = None,
+    anneal_frames: int = 1,
+):
     """The actor followed by exploration noise, active only under ``ExplorationType.RANDOM``.
 
     ``gaussian``: independent noise of std ``scale`` per step. ``ou``: Ornstein-Uhlenbeck noise
     (temporally correlated, ``theta = 0.15``, ``sigma = scale``), reset at every episode start
     (needs the env's ``InitTracker``).
+
+    With ``final_scale``, the noise decays linearly from ``scale`` to ``final_scale`` over ``anneal_frames``
+    calls of ``step(frames)`` on the noise module (the sequence's last module), TorchRL's own annealing.
     """
     if not scale >= 0:
         raise ValueError(f"exploration scale must be non-negative, got {scale!r}")
+    end = 1.0
+    if final_scale is not None:
+        if not 0 <= final_scale <= scale:
+            raise ValueError(f"final exploration scale must lie in [0, scale={scale}], got {final_scale!r}")
+        end = final_scale / scale if scale > 0 else 1.0
+    anneal = {"annealing_num_steps": max(int(anneal_frames), 1)}
     if kind == "gaussian":
-        noise = AdditiveGaussianModule(action_spec, sigma_init=1.0, sigma_end=1.0, std=float(scale))
+        noise = AdditiveGaussianModule(action_spec, sigma_init=1.0, sigma_end=end, std=float(scale), **anneal)
     elif kind == "ou":
         noise = OrnsteinUhlenbeckProcessModule(
-            action_spec, eps_init=1.0, eps_end=1.0, sigma=float(scale), theta=0.15, dt=1.0
+            action_spec, eps_init=1.0, eps_end=end, sigma=float(scale), theta=0.15, dt=1.0, **anneal
         )
     else:
         raise ValueError(f"unknown exploration {kind!r}; accepted: ['gaussian', 'ou']")

@@ -82,6 +82,8 @@ def make_td3_agent(cfg: TrainConfig, env, device: torch.device):
         env.action_spec.to(device),
         kind=cfg.collector.exploration,
         scale=cfg.collector.exploration_scale,
+        final_scale=cfg.collector.exploration_final_scale,
+        anneal_frames=cfg.collector.total_frames,
     ).to(device)
     return actor, qvalue, explore
 
@@ -273,6 +275,7 @@ class Trainer:
         if cfg.resume:
             if (self.out / "latest.pt").is_file():
                 self.load_state_dict(self._latest_or_previous())
+                self._anneal(self.counters.frames)  # the noise's scale is a function of the frames done
             resume_step = self.counters.frames
         self.logger = RunLogger(self.out, cfg, resume_step=resume_step)
 
@@ -483,6 +486,7 @@ class Trainer:
                     self.timing.collect += time.perf_counter() - t_collect
                     data[WORKER] = collector.worker_ids(data)
                     c.frames += rb.store(self.buffer, self._transitions(data).reshape(-1), self.spec, n_steps=n_steps)
+                    self._anneal(data.numel())
                     data = data.reshape(-1)
                     bar.update(data.numel())
                     self._count_flights(data)
@@ -508,6 +512,11 @@ class Trainer:
                 collector.shutdown()
         self.save()
         return self._finish(interrupted=stop.requested)
+
+    def _anneal(self, frames: int) -> None:
+        """Decay the exploration noise by ``frames`` (``collector.exploration_final_scale``)."""
+        if self.cfg.collector.exploration_final_scale is not None:
+            self.explore[-1].step(frames)
 
     def _transitions(self, data):
         """What a collector batch stores: its transitions, or with ``optim.n_steps`` > 1 their n-step returns."""
