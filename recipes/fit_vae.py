@@ -20,14 +20,9 @@ from pathlib import Path
 import torch
 
 from torchrl_vaenav.checkpoint import save_vae
+from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle, depth_figure
 from torchrl_vaenav.models import ConvVAE
-from torchrl_vaenav.training import (
-    collect_frames,
-    collect_pose_frames,
-    depth_error_by_obstacle,
-    depth_figure,
-    fit_vae,
-)
+from torchrl_vaenav.training import collect_frames, collect_pose_frames, fit_vae
 
 
 def main(argv: list[str] | None = None) -> int:

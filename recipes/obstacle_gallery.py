@@ -1,5 +1,6 @@
-"""Each obstacle of the train corridor from the UAV's camera (2 m before it, on the corridor's axis) and
-from outside the flight path (an oblique view from behind and to the side): ``docs/img/obstacles.png``.
+"""Each obstacle of the train corridor from the UAV's camera (2 m before it, on the corridor's axis), its depth
+(0 m to the far plane, with a colour bar in metres) and from outside the flight path (an oblique view from
+behind and to the side): ``docs/img/obstacles.png``.
 
     python recipes/obstacle_gallery.py --out docs/img/obstacles.png
 """
@@ -9,6 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from torchrl_vaenav.checkpoint import atomic_write
+from torchrl_vaenav.evaluation.depth_maps import depth_colorbar, show_depth
 from torchrl_vaenav.sim import CorridorSim
 from torchrl_vaenav.sim.geometry import CORRIDOR_HEIGHT
 
@@ -27,24 +30,30 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     sim = CorridorSim(layout="train", seed=0)
+    far = sim.config.far
     try:
-        fig, axes = plt.subplots(9, 3, figsize=(10, 16), gridspec_kw={"width_ratios": [2.47, 2.47, 1.33]})
+        fig, axes = plt.subplots(
+            9, 3, figsize=(10, 13.8), gridspec_kw={"width_ratios": [2.47, 2.47, 1.33]}, layout="constrained"
+        )
         mid = 0.5 * CORRIDOR_HEIGHT
         for row, obstacle in enumerate(sim.layout.obstacles):
             x = obstacle.x
             rgb, depth = sim.render_camera((x - args.ahead, 0.0, mid))
             outside = sim.render_view((x - 3.0, -1.9, mid + 1.9), (x + 0.5, 0.3, mid - 0.6), size=(240, 180), fov=75)
-            for ax, image, title in (
-                (axes[row, 0], rgb, f"O{obstacle.id} {obstacle.spec.name}: camera, {args.ahead:g} m before"),
-                (axes[row, 1], depth, "camera depth (light = near)"),
-                (axes[row, 2], outside, "from behind and aside"),
-            ):
-                ax.imshow(image, cmap="magma_r" if image is depth else None, vmin=0 if image is depth else None)
+            axes[row, 0].imshow(rgb)
+            image = show_depth(axes[row, 1], depth, far=far)
+            axes[row, 2].imshow(outside)
+            titles = (
+                f"O{obstacle.id} {obstacle.spec.name}: camera, {args.ahead:g} m before",
+                "its depth (m)",
+                "from behind and aside",
+            )
+            for ax, title in zip(axes[row], titles, strict=True):
                 ax.set_title(title, fontsize=8)
                 ax.axis("off")
-        fig.tight_layout()
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(args.out, dpi=90)
+        depth_colorbar(fig, image, list(axes[:, 1]), location="bottom", shrink=0.6, aspect=40)
+        atomic_write(args.out, lambda tmp: fig.savefig(tmp, dpi=90))
+        plt.close(fig)
     finally:
         sim.close()
     print(f"wrote {args.out}")

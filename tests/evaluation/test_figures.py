@@ -2,8 +2,15 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from torchrl_vaenav.evaluation.figures import DISTANCE, REWARD, seed_curves, training_curves
-from torchrl_vaenav.evaluation.video import compose_frame
+from torchrl_vaenav.evaluation.figures import (
+    DISTANCE,
+    REWARD,
+    depth_avoidance_figure,
+    seed_curves,
+    short_groups,
+    smoothing_note,
+    training_curves,
+)
 
 
 def fake_run(root, name, steps, values):
@@ -31,19 +38,39 @@ def test_training_curves_write_a_png(tmp_path):
     runs = [fake_run(tmp_path, f"s{i}", steps, np.sin(steps / 300) + i) for i in range(3)]
     path = training_curves({"stm": runs, "single": runs[:1]}, tmp_path / "fig" / "c.png", footnote="cmd")
     with Image.open(path) as im:
-        assert im.size[0] > 800 and im.size[1] > 300
+        assert im.size == (1320, 462)  # one row: no model stops early
     with pytest.raises(ValueError, match="smooth must be at least 1"):
         training_curves({"stm": runs}, tmp_path / "x.png", smooth=0)
 
 
-def test_compose_frame_layout():
-    rgb = np.zeros((72, 178, 3), np.uint8)
-    depth = np.linspace(0, 1, 72 * 178, dtype=np.float32).reshape(72, 178)
-    chase = np.full((240, 320, 3), 200, np.uint8)
-    with_vae = compose_frame(rgb, depth, chase, depth)
-    without = compose_frame(rgb, depth, chase)
-    assert with_vae.shape == (432, 356 + 576, 3) and with_vae.dtype == np.uint8
-    assert without.shape == (288, 356 + 384, 3)
+def test_short_runs_get_a_zoomed_row(tmp_path):
+    long = [fake_run(tmp_path, f"l{i}", np.arange(0, 40_000, 400), np.linspace(0, 20, 100) + i) for i in range(2)]
+    short = [fake_run(tmp_path, "s0", np.arange(0, 4_000, 400), np.ones(10))]
+    assert short_groups({"stm": 39_600, "mobilenet": 3_600, "half": 20_000}) == ["mobilenet"]
+    assert short_groups({"stm": 39_600, "single": 30_000}) == []
+    path = training_curves({"stm": long, "mobilenet": short}, tmp_path / "c.png")
+    with Image.open(path) as im:
+        assert im.size == (1320, 924)  # a second row, over the first 3,600 frames
+
+
+def test_smoothing_note_states_the_window():
+    assert smoothing_note(5, 200) == (
+        "smoothing: running mean over 5 of 200 grid points spanning each model's frames (2.5% of its range), "
+        "per seed, before the mean"
+    )
+    assert smoothing_note(1, 200) == "no smoothing"
+
+
+def test_depth_avoidance_figure_has_a_panel_per_obstacle(tmp_path):
+    pairs = [("stm", o, 0.1 * o, 1.0 - 0.1 * o) for o in range(1, 10)] + [("single", 3, 0.5, 0.2)]
+    with Image.open(depth_avoidance_figure(pairs, tmp_path / "nine.png", rho=-0.5)) as im:
+        nine = im.size
+    with Image.open(depth_avoidance_figure(pairs[:2], tmp_path / "two.png", rho=None)) as im:
+        two = im.size
+    assert nine == (round(110 * (3 * 3.1 + 0.4)), round(110 * (3 * 2.4 + 1.0)))
+    assert two == (round(110 * (2 * 3.1 + 0.4)), round(110 * (2.4 + 1.0)))
+    with pytest.raises(ValueError, match="no \\(run, obstacle\\) pairs"):
+        depth_avoidance_figure([], tmp_path / "x.png", rho=None)
 
 
 def test_obstacle_counts_by_slot():
@@ -63,3 +90,14 @@ def test_obstacle_progress_draws_a_png(tmp_path):
     assert path.is_file() and path.stat().st_size > 1000
     with pytest.raises(ValueError, match="window must be at least 1 flight"):
         obstacle_progress([1], tmp_path / "x.png", slots=9, window=0)
+
+
+def test_depth_avoidance_colours_follow_the_order_of_every_group(tmp_path):
+    pairs = [("stm", 1, 0.3, 1.0)]
+    with pytest.raises(ValueError, match=r"order must name every group of pairs; it lacks \['stm'\]"):
+        depth_avoidance_figure(pairs, tmp_path / "x.png", rho=None, order=["single"])
+    # stm second in the order: the cycle's second colour (orange), as in training_curves
+    with Image.open(depth_avoidance_figure(pairs, tmp_path / "o.png", rho=None, order=["mobilenet", "stm"])) as im:
+        pixels = np.asarray(im.convert("RGB")).reshape(-1, 3)
+    orange = np.array([255, 127, 14])
+    assert (np.abs(pixels.astype(int) - orange).sum(axis=1) < 40).sum() > 20

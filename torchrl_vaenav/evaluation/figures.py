@@ -5,6 +5,9 @@ and ``.../average_distance_last_20_flights.csv`` (``frames,value`` rows, written
 :class:`~torchrl_vaenav.run_logs.RunLogger` beside the offline wandb run). A model's seeds are put
 on one grid of env frames (linear interpolation inside the range every seed covers); the figure draws
 their mean and a band from the lowest to the highest seed.
+
+Also: where training flights stop, per obstacle slot (:func:`obstacle_progress`), and the study's depth error
+against avoidance, per obstacle (:func:`depth_avoidance_figure`).
 """
 
 from __future__ import annotations
@@ -42,6 +45,22 @@ def seed_curves(runs: Sequence[str | Path], name: str, points: int = 200) -> tup
     return grid, np.stack([np.interp(grid, s, v) for s, v in series])
 
 
+def smoothing_note(smooth: int, points: int) -> str:
+    """How :func:`training_curves` smooths, in words, for the figure itself."""
+    if smooth <= 1:
+        return "no smoothing"
+    return (
+        f"smoothing: running mean over {smooth} of {points} grid points spanning each model's frames "
+        f"({100 * smooth / points:.1f}% of its range), per seed, before the mean"
+    )
+
+
+def short_groups(ends: Mapping[str, float], *, ratio: float = 0.5) -> list[str]:
+    """The models whose curves end before ``ratio`` of the longest: drawn again in a zoomed row."""
+    longest = max(ends.values())
+    return [label for label, end in ends.items() if end < ratio * longest]
+
+
 def training_curves(
     groups: Mapping[str, Sequence[str | Path]],
     path: str | Path,
@@ -49,11 +68,15 @@ def training_curves(
     title: str = "",
     footnote: str = "",
     smooth: int = 5,
+    points: int = 200,
 ) -> Path:
     """Figures 10-13 in one PNG: per model (``{label: [run dirs, one per seed]}``), the mean over seeds
     and a min-max band, for the average reward of every 20 flights and the average distance of the last 20.
 
-    ``smooth``: width of a running mean over grid points (1 = none), applied per seed before the mean.
+    ``smooth``: width of a running mean over the ``points`` grid points of each model (1 = none), applied per
+    seed before the mean; the figure states it. When some models were trained for less than half the frames
+    of the longest (:func:`short_groups`), a second row shows every model over their range only, so their
+    curves are not crushed into the origin of the first.
     """
     import matplotlib
 
@@ -64,27 +87,52 @@ def training_curves(
         raise ValueError("no models given")
     if smooth < 1:
         raise ValueError(f"smooth must be at least 1, got {smooth}")
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(12, 4.2))
     kernel = np.ones(smooth) / smooth
-    for ax, (name, ylabel) in zip(axes, PANELS, strict=True):
+    curves = {}  # (scalar, label) -> (x, ys)
+    for name, _ in PANELS:
         for label, runs in groups.items():
-            x, ys = seed_curves(runs, name)
+            x, ys = seed_curves(runs, name, points)
             if smooth > 1 and ys.shape[1] > smooth:
                 pad = (smooth // 2, smooth - 1 - smooth // 2)  # edge values, not zeros, at both ends
                 ys = np.stack([np.convolve(np.pad(y, pad, mode="edge"), kernel, mode="valid") for y in ys])
-            mean = ys.mean(axis=0)
-            (line,) = ax.plot(x, mean, label=f"{label} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
-            if len(runs) > 1:
-                ax.fill_between(x, ys.min(axis=0), ys.max(axis=0), color=line.get_color(), alpha=0.2)
-        ax.set_xlabel("env frames")
-        ax.set_ylabel(ylabel)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    if title:
-        fig.suptitle(title)
+            curves[name, label] = (x, ys)
+    short = short_groups({label: curves[REWARD, label][0][-1] for label in groups})
+    zoom = max(curves[REWARD, label][0][-1] for label in short) if short else None
+    rows = 2 if short else 1
+    fig, axes = plt.subplots(rows, len(PANELS), figsize=(12, 4.2 * rows), squeeze=False)
+    colours = dict(zip(groups, plt.rcParams["axes.prop_cycle"].by_key()["color"] * len(groups), strict=False))
+    for row in range(rows):
+        for ax, (name, ylabel) in zip(axes[row], PANELS, strict=True):
+            for label, runs in groups.items():
+                x, ys = curves[name, label]
+                if row == 1:  # the zoomed row: every model over the short models' frames only
+                    keep = x <= 1.02 * zoom
+                    x, ys = x[keep], ys[:, keep]
+                if not len(x):
+                    continue
+                seeds = f"{len(runs)} seed{'s' if len(runs) > 1 else ''}"
+                thin = row == 1 and label not in short  # context for the short models, without its band
+                ax.plot(
+                    x,
+                    ys.mean(axis=0),
+                    color=colours[label],
+                    label=f"{label} ({seeds})",
+                    lw=0.9 if thin else 1.5,
+                    alpha=0.6 if thin else 1.0,
+                )
+                if len(runs) > 1 and not thin:
+                    ax.fill_between(x, ys.min(axis=0), ys.max(axis=0), color=colours[label], alpha=0.2)
+            ax.set_xlabel("env frames")
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3)
+            if row == 1:
+                ax.set_xlim(0, 1.02 * zoom)
+                ax.set_title(f"the first {zoom:,.0f} frames: {', '.join(short)} (thin: the longer runs)", fontsize=9)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("\n".join(t for t in (title, smoothing_note(smooth, points)) if t), fontsize=11)
     if footnote:
         fig.text(0.01, 0.01, footnote, fontsize=7, color="0.35")
-    fig.tight_layout(rect=(0, 0.04 if footnote else 0, 1, 1))
+    fig.tight_layout(rect=(0, 0.04 / rows if footnote else 0, 1, 1))
     try:
         path = atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110))
     finally:
@@ -137,3 +185,65 @@ def obstacle_progress(passed: Sequence[int], path: str | Path, *, slots: int, wi
     finally:
         plt.close(fig)
     return path
+
+
+def depth_avoidance_figure(
+    pairs: Sequence[tuple[str, int, float, float]],
+    path: Path,
+    *,
+    rho: float | None,
+    order: Sequence[str] | None = None,
+) -> Path:
+    """One small panel per obstacle (shared axes), a point per run coloured by its model group: the run's
+    depth error near the obstacle (m) against its avoidance rate R_n. ``pairs``: ``(group, obstacle, depth
+    error, rate)``; ``rho``: Spearman's rank correlation over all of them, for the title; ``order``: every
+    group of the report, in the order :func:`training_curves` was given them, so a group has the same colour
+    in both figures (by default the groups of ``pairs``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not pairs:
+        raise ValueError("no (run, obstacle) pairs to draw")
+    obstacles = sorted({p[1] for p in pairs})
+    cols = min(3, len(obstacles))
+    rows = -(-len(obstacles) // cols)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(3.1 * cols + 0.4, 2.4 * rows + 1.0), sharex=True, sharey=True, squeeze=False
+    )
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    groups = list(dict.fromkeys(p[0] for p in pairs))
+    order = list(order) if order is not None else groups
+    missing = [g for g in groups if g not in order]
+    if missing:
+        raise ValueError(f"order must name every group of pairs; it lacks {missing}")
+    colours = {g: cycle[order.index(g) % len(cycle)] for g in groups}
+    for ax, obstacle in zip(axes.flat, obstacles, strict=False):
+        for group in groups:
+            sel = [p for p in pairs if p[0] == group and p[1] == obstacle]
+            if sel:
+                ax.scatter(
+                    [p[2] for p in sel], [100 * p[3] for p in sel], s=18, color=colours[group], label=group, alpha=0.85
+                )
+        ax.set_title(f"O{obstacle}", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.set_ylim(-5, 105)
+    for ax in axes.flat[len(obstacles) :]:
+        ax.axis("off")
+    for ax in axes[-1]:
+        ax.set_xlabel("VAE depth error (m)", fontsize=8)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("avoidance rate R_n (%)", fontsize=8)
+    handles = [plt.Line2D([], [], ls="", marker="o", color=colours[g]) for g in groups]
+    fig.legend(handles, groups, loc="lower center", ncol=min(4, len(groups)), fontsize=8, frameon=False)
+    title = "depth quality vs avoidance per obstacle, train corridor: one point per run"
+    if rho is not None:
+        title += f" (Spearman over all: {rho:.2f})"
+    fig.suptitle(title, fontsize=10)
+    legend_rows = -(-len(groups) // 4)
+    fig.tight_layout(rect=(0, 0.035 * legend_rows + 0.01, 1, 1))
+    try:
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110))
+    finally:
+        plt.close(fig)

@@ -21,6 +21,7 @@ import numpy as np
 
 from torchrl_vaenav import hardware
 from torchrl_vaenav.checkpoint import atomic_write, write_text_atomic
+from torchrl_vaenav.evaluation.figures import depth_avoidance_figure
 from torchrl_vaenav.evaluation.metrics import summarise
 from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json
 from torchrl_vaenav.evaluation.stats import flight_intervals, seed_aggregate
@@ -419,25 +420,5 @@ def depth_vs_avoidance(groups: dict[str, list[StudyRun]], path: Path | None = No
         depth, rate = np.mean([p[2] for p in sel]), np.mean([p[3] for p in sel])
         lines.append(f"| O{obstacle} | {depth:.2f} | {100 * rate:.0f}% |")
     if path is not None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(5.5, 4))
-        for group in dict.fromkeys(p[0] for p in pairs):
-            sel = [p for p in pairs if p[0] == group]
-            ax.scatter([p[2] for p in sel], [100 * p[3] for p in sel], label=group)
-            for p in sel:
-                ax.annotate(f"O{p[1]}", (p[2], 100 * p[3]), fontsize=7, xytext=(3, 2), textcoords="offset points")
-        ax.set_xlabel("VAE depth error near the obstacle (m)")
-        ax.set_ylabel("avoidance rate R_n (%)")
-        ax.set_title(f"depth quality vs avoidance, train corridor (Spearman {rho:.2f})" if rho is not None else "")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        try:
-            atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110))
-        finally:
-            plt.close(fig)
+        depth_avoidance_figure(pairs, path, rho=rho, order=list(groups))
     return lines, rho
