@@ -1,6 +1,10 @@
-"""Fly a trained checkpoint once and write the flight as a GIF (camera, VAE depth, true depth, chase view).
+"""Fly a trained checkpoint once and write the flight as a GIF, and an MP4 beside it with --mp4: the camera,
+the VAE's depth and the true depth (colour bar in metres), a chase view and the track from above and aside.
 
+python recipes/fly_video.py artifacts/stm_quick/agent.pt --out flight.gif --mp4 flight.mp4
 python recipes/fly_video.py runs/train__stm__0/best.pt --layout rearranged --seed 20000 --out flight.gif
+
+--mp4 needs the video extra (pip install "torchrl_vaenav[video]": imageio and imageio-ffmpeg).
 """
 
 from __future__ import annotations
@@ -11,7 +15,7 @@ from pathlib import Path
 
 from torchrl_vaenav.agent_io import load_agent
 from torchrl_vaenav.checkpoint import CheckpointError
-from torchrl_vaenav.evaluation.video import record_flight
+from torchrl_vaenav.evaluation.video import check_mp4_writer, record_flight
 from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, parse_order
 
 
@@ -24,10 +28,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--seed", type=int, default=20_000, help="the flight's start-jitter seed")
     parser.add_argument("--max-steps", type=int, default=None, help="stop after this many control steps")
-    parser.add_argument("--out", type=Path, default=Path("flight.gif"))
+    parser.add_argument("--out", type=Path, default=Path("flight.gif"), help="the GIF")
+    parser.add_argument("--mp4", type=Path, default=None, help="also write the flight as this MP4")
     args = parser.parse_args(argv)
     if args.out.suffix.lower() != ".gif":
         parser.error(f"--out must end in .gif, got {args.out}")
+    if args.mp4 is not None and args.mp4.suffix.lower() != ".mp4":
+        parser.error(f"--mp4 must end in .mp4, got {args.mp4}")
     if args.max_steps is not None and args.max_steps < 1:
         parser.error(f"--max-steps must be at least 1, got {args.max_steps}")
     try:
@@ -37,13 +44,21 @@ def main(argv: list[str] | None = None) -> int:
     if layout in DRAWN_LAYOUTS and args.layout_seed is None:
         parser.error(f"--layout {layout} needs --layout-seed")
     try:
+        if args.mp4 is not None:
+            check_mp4_writer()
         agent = load_agent(args.checkpoint)
-    except CheckpointError as err:
+    except (CheckpointError, ImportError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     layout = args.layout if isinstance(layout, str) else list(layout)
     result = record_flight(
-        agent, args.out, layout=layout, seed=args.seed, layout_seed=args.layout_seed, max_steps=args.max_steps
+        agent,
+        args.out,
+        mp4=args.mp4,
+        layout=layout,
+        seed=args.seed,
+        layout_seed=args.layout_seed,
+        max_steps=args.max_steps,
     )
     end = "reached the end" if result["success"] else f"hit obstacle {result['collided_obstacle']}"
     if not result["success"] and result["collided_obstacle"] == 0:
@@ -52,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         end += " (side collision)"
     print(
         f"{result['frames']} frames, {result['distance']:.1f} m, {result['obstacles_passed']} obstacles passed, "
-        f"{end}: wrote {args.out}"
+        f"{end}: wrote {args.out}{'' if args.mp4 is None else f' and {args.mp4}'}"
     )
     return 0
 

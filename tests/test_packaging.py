@@ -63,7 +63,13 @@ def test_packaging_metadata():
     extras = project["project"]["optional-dependencies"]
     assert not any(d.startswith("onnx") for d in project["project"]["dependencies"])
     assert {d.split(">")[0] for d in extras["export"]} == {"onnx", "onnxscript", "onnxruntime"}
-    assert "torchrl_vaenav[export]" in extras["dev"] and any(d.startswith("ray") for d in extras["dev"])
+    (own,) = [d for d in extras["dev"] if d.startswith("torchrl_vaenav[")]
+    assert set(own.removeprefix("torchrl_vaenav[").rstrip("]").split(",")) == {"export", "video"}
+    assert any(d.startswith("ray") for d in extras["dev"])
+    # the MP4 writer is optional, with bounded versions, and not a core dependency
+    assert {d.split(">")[0] for d in extras["video"]} == {"imageio", "imageio-ffmpeg"}
+    assert all("<" in d for d in extras["video"])
+    assert not any(d.startswith("imageio") for d in project["project"]["dependencies"])
     citation = yaml.safe_load((ROOT / "CITATION.cff").read_text())
     paper = citation["preferred-citation"]
     assert paper["journal"] == "Connection Science" and paper["number"] == "2183828" and paper["year"] == 2023

@@ -6,11 +6,13 @@ import csv
 import hashlib
 import json
 import os
+import shutil
 from pathlib import Path
 
 from torchrl.record.loggers import CSVLogger
 
 SCALARS = "csv/scalars"
+VIDEO_SUFFIXES = (".gif", ".mp4")
 
 
 class RunLogger:
@@ -53,6 +55,31 @@ class RunLogger:
         self.csv.log_scalar(name, float(value), step=step)
         if self.wandb is not None:
             self.wandb.log_scalar(name, float(value), step=step)
+
+    def log_video(self, name: str, path: str | Path, step: int) -> Path:
+        """Log a video file (a GIF or an MP4, e.g. from :func:`~torchrl_vaenav.evaluation.video.record_flight`)
+        at ``step``: copied to ``<out>/csv/videos/<name>_<step>.<ext>``, where TorchRL's CSV logger keeps its
+        videos, and logged to the wandb run as a ``wandb.Video`` on the ``<group>/step`` axis that the
+        scalars of ``name``'s group use. The file is uploaded as it is: no moviepy, no re-encoding.
+        Returns the copy's path."""
+        path = Path(path)
+        if path.suffix.lower() not in VIDEO_SUFFIXES:
+            raise ValueError(f"log_video takes a {' or '.join(VIDEO_SUFFIXES)} file, got {path.name!r}")
+        if not path.is_file():
+            raise FileNotFoundError(f"no video at {path}")
+        copy = Path(self.csv.experiment.log_dir) / "videos" / f"{name}_{int(step)}{path.suffix.lower()}"
+        copy.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(path, copy)
+        if self.wandb is not None:
+            import wandb
+
+            group, sep, _ = name.rpartition("/")
+            axis = f"{group}{sep}step"  # TorchRL's WandbLogger puts each group's scalars on this axis
+            run = self.wandb.experiment
+            run.define_metric(axis)
+            run.define_metric(name, step_metric=axis)
+            run.log({name: wandb.Video(str(copy), format=path.suffix.lower()[1:]), axis: int(step)})
+        return copy
 
     def close(self) -> None:
         for f in self.csv.experiment.files.values():

@@ -1,0 +1,58 @@
+"""RunLogger: scalars and videos beside each other in the CSV logger's folder and the offline wandb run."""
+
+import numpy as np
+import pytest
+
+from torchrl_vaenav.config import TrainConfig
+from torchrl_vaenav.evaluation.video import write_gif
+from torchrl_vaenav.run_logs import RunLogger, read_scalars
+
+
+def config(backend: str) -> TrainConfig:
+    cfg = TrainConfig()
+    cfg.logger.backend = backend
+    cfg.logger.mode = "offline"
+    return cfg
+
+
+@pytest.fixture
+def gif(tmp_path):
+    return write_gif([np.full((8, 12, 3), 50 * k, np.uint8) for k in range(3)], tmp_path / "flight.gif", fps=5)
+
+
+def test_videos_go_where_the_csv_logger_keeps_them(tmp_path, gif):
+    (tmp_path / "run").mkdir()
+    logger = RunLogger(tmp_path / "run", config("csv"))
+    try:
+        logger.log("eval/average_distance", 3.0, step=4000)
+        copy = logger.log_video("eval/flight", gif, step=4000)
+    finally:
+        logger.close()
+    assert copy == tmp_path / "run" / "csv" / "videos" / "eval" / "flight_4000.gif"
+    assert copy.read_bytes() == gif.read_bytes()
+    assert read_scalars(tmp_path / "run") == {"eval/average_distance": [(4000, 3.0)]}
+
+
+def test_bad_videos_are_refused(tmp_path, gif):
+    (tmp_path / "run").mkdir()
+    logger = RunLogger(tmp_path / "run", config("csv"))
+    try:
+        with pytest.raises(ValueError, match=r"log_video takes a \.gif or \.mp4 file, got 'flight.avi'"):
+            logger.log_video("eval/flight", tmp_path / "flight.avi", step=0)
+        with pytest.raises(FileNotFoundError, match="no video at"):
+            logger.log_video("eval/flight", tmp_path / "missing.gif", step=0)
+    finally:
+        logger.close()
+
+
+def test_the_offline_wandb_run_holds_the_video(tmp_path, gif):
+    (tmp_path / "run").mkdir()
+    logger = RunLogger(tmp_path / "run", config("wandb"))
+    try:
+        logger.log("eval/average_distance", 3.0, step=4000)
+        logger.log_video("eval/flight", gif, step=4000)
+    finally:
+        logger.close()
+    (run,) = (tmp_path / "run" / "wandb").glob("offline-run-*")
+    media = list(run.glob("files/media/videos/**/*.gif"))
+    assert len(media) == 1 and media[0].read_bytes() == gif.read_bytes()
