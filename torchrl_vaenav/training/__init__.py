@@ -6,7 +6,7 @@ Flying a trained agent needs none of this: :func:`torchrl_vaenav.agent_io.load_a
 
 from torchrl_vaenav.agent_io import LoadedAgent, load_agent
 from torchrl_vaenav.envs.factory import make_env
-from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle
+from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle, depth_figure
 from torchrl_vaenav.training.buffer import buffer_keys, loss_keys, make_replay_buffer, refresh_states
 from torchrl_vaenav.training.td3 import (
     Trainer,
@@ -18,7 +18,7 @@ from torchrl_vaenav.training.td3 import (
     make_vae,
     train,
 )
-from torchrl_vaenav.training.vae_pretrain import collect_frames, collect_pose_frames, depth_figure, fit_vae
+from torchrl_vaenav.training.vae_pretrain import collect_frames, collect_pose_frames, fit_vae
 
 __all__ = [
     "LoadedAgent",

@@ -165,36 +165,3 @@ def fit_vae(
         result.depth_errors_m.append(out["depth_error_m"].item())
         bar.set_postfix(loss=f"{result.losses[-1]:.1f}", depth_err_m=f"{result.depth_errors_m[-1]:.3f}")
     return result
-
-
-@torch.no_grad()
-def depth_figure(vae: ConvVAE, data: TensorDict, path, *, ahead_m: tuple[float, float] = (1.0, 3.0)) -> None:
-    """Save a figure: per obstacle, the RGB frame, the true depth and the VAE's depth."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = []
-    for obstacle in sorted(set(data[NEXT_OBSTACLE].tolist()) - {0}):
-        mask = (data[NEXT_OBSTACLE] == obstacle) & (data[AHEAD] >= ahead_m[0]) & (data[AHEAD] <= ahead_m[1])
-        idx = torch.nonzero(mask).flatten()
-        if len(idx):
-            rows.append((obstacle, data[idx[len(idx) // 2]]))
-    if not rows:
-        raise ValueError("no frame with an obstacle ahead in the data")
-    fig, axes = plt.subplots(len(rows), 3, figsize=(9, 1.3 * len(rows)), squeeze=False)
-    for (obstacle, frame), ax in zip(rows, axes, strict=True):
-        pred = vae.decoder(vae.encode(frame[keys.PIXELS]))
-        ax[0].imshow(frame[keys.PIXELS].permute(1, 2, 0).numpy())
-        ax[1].imshow(frame[keys.DEPTH][0].numpy(), cmap="viridis", vmin=0, vmax=1)
-        ax[2].imshow(pred[0].numpy(), cmap="viridis", vmin=0, vmax=1)
-        ax[0].set_ylabel(f"O{obstacle}", rotation=0, labelpad=14)
-        for a in ax:
-            a.set_xticks([])
-            a.set_yticks([])
-    for a, title in zip(axes[0], ("RGB", "true depth", "VAE depth"), strict=True):
-        a.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
