@@ -19,6 +19,7 @@ nav:
   - Training: training.md
   - Evaluation: evaluation.md
   - Results: results.md
+  - Whole-corridor screens: screens.md
   - Benchmarks: benchmarks.md
   - Scaling out: scaling.md
   - Flying it (export, Pilot): deploy.md

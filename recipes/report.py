@@ -105,6 +105,8 @@ def _bars(groups) -> list[str]:
             + _budget_caveat(groups, [g for g, _ in ranked])
         )
     missing = [g for g in ("stm", "continuous", "single", "mobilenet") if g not in groups]
+    if len(missing) == 4 and len(lines) == 2:  # none of the paper's models (a screen): no bars to state
+        return []
     if missing:
         lines.append(f"- Not in this study: {', '.join(missing)} (see the discussion).")
     rnd = _rate(groups, "stm_random", "random")
