@@ -6,8 +6,9 @@
 Writes ``<out>/<layout>.md`` and ``<out>/<layout>.csv``: per obstacle, times avoided and avoidance rate;
 then average distance and average avoidance rate (Equation 2) with 95% intervals over flights, policies side
 by side, and the side collisions (Table 10). ``<out>/<layout>.records.json`` keeps every flight's record
-(for intervals over seeds: ``recipes/report.py``). Layouts: train, rearranged, random (with --layout-seed),
-or an explicit order such as 7-5-8.
+(for intervals over seeds: ``recipes/report.py``), and ``<out>/<layout>.ends.png`` shows where the failed
+flights ended in the corridor's cross-section, beside the obstacle they were flying at. Layouts: train,
+rearranged, random (with --layout-seed), or an explicit order such as 7-5-8.
 """
 
 from __future__ import annotations
@@ -16,13 +17,16 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from torchrl_vaenav.agent_io import load_agent
 from torchrl_vaenav.checkpoint import write_text_atomic
 from torchrl_vaenav.config import error_line
 from torchrl_vaenav.evaluation import fly_policy, fly_reference
 from torchrl_vaenav.evaluation.compare import comparison_markdown, write_comparison_csv
+from torchrl_vaenav.evaluation.figures import flight_ends_figure
 from torchrl_vaenav.evaluation.records import records_to_json
-from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, parse_order
+from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, make_layout, parse_order
 
 
 def _check(args) -> tuple:
@@ -78,8 +82,13 @@ def main(argv: list[str] | None = None) -> int:
     write_text_atomic(args.out / f"{stem}.md", table)
     write_comparison_csv(results, args.out / f"{stem}.csv")
     write_text_atomic(args.out / f"{stem}.records.json", records_to_json(results))
+    wrote = ".md, .csv and .records.json"
+    if any(not r.success for records in results.values() for r in records):
+        rng = None if args.layout_seed is None else np.random.default_rng(args.layout_seed)
+        flight_ends_figure(results, args.out / f"{stem}.ends.png", layout=make_layout(layout, rng))
+        wrote = ".md, .csv, .records.json and .ends.png"
     print(table)
-    print(f"wrote {args.out / stem}.md, .csv and .records.json")
+    print(f"wrote {args.out / stem}{wrote}")
     return 0
 
 

@@ -7,14 +7,15 @@
 #
 # Runs land in runs/screens/stm_s10k[_<lever>]__<seed>; `python recipes/report.py --collect runs/screens
 # --study results/screens --out docs/screens.md --img docs/img/screens` reports them.
-# SCREENS picks levers (default: all, in the order below). The frozen-VAE levers wait for runs/vae_spread/vae.pt
-# (python recipes/fit_vae.py --poses spread --out runs/vae_spread).
+# SCREENS picks levers (default: all, in the order below). The frozen-VAE levers use the committed
+# results/vae_spread/vae.pt (python recipes/fit_vae.py --poses spread --out results/vae_spread remakes it) and wait
+# for it if it is being remade.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seed=${1:?usage: scripts/screen.sh SEED}
 BUDGET="collector.total_frames=10000 collector.init_random_frames=2000 vae.warmup_updates=200 vae.concurrent=false"
 BUDGET+=" eval.every_frames=2500 eval.final_flights=0 logger.backend=csv"
-VAE=runs/vae_spread/vae.pt
+VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
 declare -A LEVER=(
     [base]=""
     [spread]="env.start_spread=0.5"
@@ -22,9 +23,10 @@ declare -A LEVER=(
     [frozen]="vae.init=$VAE vae.train=false"
     [nstep]="optim.n_steps=3"
     [decay]="collector.exploration_final_scale=0.05"
+    [paper]="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
     [best]="env.start_spread=0.5 env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 )
-for lever in ${SCREENS:-base spread best frozen trunc nstep decay}; do
+for lever in ${SCREENS:-base spread best paper frozen trunc nstep decay}; do
     if [[ ${LEVER[$lever]} == *"$VAE"* ]]; then
         while [[ ! -f $VAE ]]; do sleep 30; done
     fi

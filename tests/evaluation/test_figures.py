@@ -6,6 +6,7 @@ from torchrl_vaenav.evaluation.figures import (
     DISTANCE,
     REWARD,
     depth_avoidance_figure,
+    flight_ends_figure,
     seed_curves,
     short_groups,
     smoothing_note,
@@ -101,3 +102,25 @@ def test_depth_avoidance_colours_follow_the_order_of_every_group(tmp_path):
         pixels = np.asarray(im.convert("RGB")).reshape(-1, 3)
     orange = np.array([255, 127, 14])
     assert (np.abs(pixels.astype(int) - orange).sum(axis=1) < 40).sum() > 20
+
+
+def test_flight_ends_figure_draws_the_slots_where_flights_ended(tmp_path):
+    from torchrl_vaenav.evaluation.records import FlightRecord
+    from torchrl_vaenav.sim.layouts import make_layout
+
+    order = tuple(range(1, 10))
+    records = [FlightRecord(i, order, 34.0, 8, 9 if i % 2 else 0, i == 3, 170, False, 1.0, 2.5) for i in range(6)]
+    records += [FlightRecord(9, order, 7.0, 1, 2, False, 35, False, -1.0, 1.0)]
+    records += [FlightRecord(10, order, 36.0, 9, -1, False, 180, True, 1.1, 3.0)]  # success: not drawn
+    legacy = [FlightRecord(11, order, 7.0, 1, 2, False, 35, False)]  # no end position: skipped
+    path = flight_ends_figure({"a": records, "b": legacy}, tmp_path / "ends.png", layout=make_layout("train"))
+    with Image.open(path) as img:
+        # two slots (2 and 9) with endings: two panels across, one row per policy
+        assert img.size[0] > img.size[1] * 0.8
+    one = flight_ends_figure({"a": records}, tmp_path / "one.png", max_panels=1)
+    with Image.open(one) as img:
+        assert img.size[0] < img.size[1] * 1.6  # only slot 9, where most flights ended
+    with pytest.raises(ValueError, match="no failed flight with an end position"):
+        flight_ends_figure({"b": legacy}, tmp_path / "none.png")
+    with pytest.raises(ValueError, match="max_panels must be at least 1"):
+        flight_ends_figure({"a": records}, tmp_path / "none.png", max_panels=0)

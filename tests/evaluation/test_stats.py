@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 import scipy.stats
@@ -115,3 +117,17 @@ def test_records_round_trip_and_bad_fields():
         records_from_json(bad)
     with pytest.raises(ValueError, match="has fields"):
         records_from_json('{"a": [{"seed": 1}]}')
+
+
+def test_records_keep_end_positions_and_read_records_without_them():
+    with_end = FlightRecord(0, LAYOUT, 7.0, 1, 2, False, 35, False, end_y=-0.5, end_z=1.25)
+    assert records_from_json(records_to_json({"a": [with_end]})) == {"a": [with_end]}
+    text = records_to_json({"a": [rec(1, 7.0)]})
+    assert '"end_y": null' in text and records_from_json(text)["a"][0].end_y is None
+    rows = json.loads(text)["a"]
+    legacy = json.dumps({"a": [{k: v for k, v in row.items() if not k.startswith("end_")} for row in rows]})
+    assert "end_y" not in legacy and records_from_json(legacy)["a"][0].end_z is None
+    with pytest.raises(ValueError, match="end_z='high' is not float or null"):
+        records_from_json(text.replace('"end_z": null', '"end_z": "high"'))
+    with pytest.raises(ValueError, match="optionally"):
+        records_from_json(text.replace('"end_z": null', '"end_x": 1.0'))

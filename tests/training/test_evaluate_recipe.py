@@ -40,6 +40,10 @@ def test_evaluate_checkpoint_and_reference(tmp_path):
     records = records_from_json((tmp_path / "eval" / "rearranged.records.json").read_text())
     assert [len(r) for r in records.values()] == [2, 2]
     assert all(r.layout == (7, 5, 8, 9, 2, 1, 6, 4, 3) for rs in records.values() for r in rs)
+    # every flight keeps where it ended; a 200-frame policy fails, so the end figure is drawn
+    assert all(-2.5 <= r.end_y <= 2.5 and 0.0 <= r.end_z <= 5.0 for rs in records.values() for r in rs)
+    assert any(not r.success for rs in records.values() for r in rs)
+    assert (tmp_path / "eval" / "rearranged.ends.png").stat().st_size > 0 and ".ends.png" in out.stdout
 
     ckpt, gif = tmp_path / "single" / "latest.pt", tmp_path / "flight.gif"
     video = subprocess.run(

@@ -247,3 +247,95 @@ def depth_avoidance_figure(
         return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110))
     finally:
         plt.close(fig)
+
+
+def flight_ends_figure(
+    results: Mapping[str, Sequence],
+    path: str | Path,
+    *,
+    layout=None,
+    max_panels: int = 4,
+) -> Path:
+    """Where test flights ended, in the corridor's cross-section as the camera sees it (left is +y): one row
+    per policy of ``results`` (``{name: [FlightRecord]}``), one panel per obstacle slot the flights stopped
+    at (the ``max_panels`` slots where most flights of all policies ended), each flight a point coloured by
+    what it hit: the obstacle of the slot, a wall/floor/ceiling, or (a cross) a side collision. ``layout``
+    (a :class:`~torchrl_vaenav.sim.layouts.Layout`) draws the slot's obstacle behind the points; without it
+    (drawn corridors flown without a layout seed) the points stand alone. Records written before end
+    positions were kept (``end_y`` None) are skipped."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    from torchrl_vaenav.sim.geometry import CORRIDOR_HEIGHT, HALF_WIDTH
+
+    if max_panels < 1:
+        raise ValueError(f"max_panels must be at least 1, got {max_panels}")
+    ended = {name: [r for r in records if not r.success and r.end_y is not None] for name, records in results.items()}
+    counts: dict[int, int] = {}
+    for records in ended.values():
+        for r in records:
+            counts[r.obstacles_passed + 1] = counts.get(r.obstacles_passed + 1, 0) + 1
+    if not counts:
+        raise ValueError("no failed flight with an end position to draw")
+    slots = sorted(sorted(counts, key=lambda s: -counts[s])[:max_panels])
+    names = list(ended)
+    fig, axes = plt.subplots(
+        len(names), len(slots), figsize=(2.6 * len(slots) + 0.6, 2.7 * len(names) + 0.9), squeeze=False
+    )
+    for row, name in enumerate(names):
+        for col, slot in enumerate(slots):
+            ax = axes[row, col]
+            obstacle = None
+            if layout is not None and slot <= len(layout.obstacles):
+                obstacle = layout.obstacles[slot - 1]
+                for box in obstacle.boxes:
+                    r = box.rect
+                    ax.add_patch(Rectangle((r.y0, r.z0), r.y1 - r.y0, r.z1 - r.z0, color="0.8", zorder=0))
+                if obstacle.sphere is not None:
+                    s = obstacle.sphere
+                    ax.add_patch(plt.Circle((s.y, s.z), s.radius, color="0.8", zorder=0))
+            here = [r for r in ended[name] if r.obstacles_passed + 1 == slot]
+            for label, colour, pick in (
+                ("the obstacle", "tab:red", lambda r: r.collided_obstacle > 0 and not r.side_collision),
+                ("wall, floor or ceiling", "tab:blue", lambda r: r.collided_obstacle == 0 and not r.side_collision),
+                ("side collision", "black", lambda r: r.side_collision),
+                ("step cap", "tab:green", lambda r: r.collided_obstacle < 0),
+            ):
+                sel = [r for r in here if pick(r)]
+                if sel:
+                    marker = "x" if label == "side collision" else "o"
+                    ax.scatter(
+                        [r.end_y for r in sel],
+                        [r.end_z for r in sel],
+                        s=14,
+                        color=colour,
+                        marker=marker,
+                        alpha=0.7,
+                        label=label,
+                    )
+            ax.set_xlim(HALF_WIDTH, -HALF_WIDTH)  # left (+y) on the left, as the camera sees it
+            ax.set_ylim(0, CORRIDOR_HEIGHT)
+            ax.set_aspect("equal")
+            ax.tick_params(labelsize=7)
+            what = f"O{obstacle.id}" if obstacle is not None else "past the last obstacle"
+            ax.set_title(f"slot {slot} ({what}): {len(here)} ended", fontsize=8)
+            if col == 0:
+                ax.set_ylabel(f"{name[:28]}\nz (m)", fontsize=7)
+            if row == len(names) - 1:
+                ax.set_xlabel("y (m), left to right", fontsize=7)
+    handles, labels = [], []
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.suptitle("where the failed test flights ended, by the slot they were flying at", fontsize=9)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    try:
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110))
+    finally:
+        plt.close(fig)

@@ -36,6 +36,7 @@ def fly_controller(
             while not sim.done:
                 obs = sim.step(controller(sim, obs))[0]
             ev = sim.events
+            end = sim.position
             records.append(
                 FlightRecord(
                     seed=seed,
@@ -46,6 +47,8 @@ def fly_controller(
                     side_collision=ev.side_collision,
                     steps=sim.steps,
                     success=ev.success,
+                    end_y=float(end[1]),
+                    end_z=float(end[2]),
                 )
             )
     finally:
@@ -92,6 +95,7 @@ def fly_policy(env, policy, seeds: Iterable[int], *, progress: bool = True, desc
             # a policy on a GPU gets each step's data moved to it and back
             rollout = env.rollout(cap, policy, break_when_any_done=True, auto_cast_to_device=True)
             last = rollout[-1]["next"]
+            end = base.sim.position  # the rollout stops at the episode's end, so the simulator is still there
             records.append(
                 FlightRecord(
                     seed=seed,
@@ -102,6 +106,8 @@ def fly_policy(env, policy, seeds: Iterable[int], *, progress: bool = True, desc
                     side_collision=bool(last[keys.SIDE_COLLISION].item()),
                     steps=rollout.shape[0],
                     success=bool(last[keys.SUCCESS].item()),
+                    end_y=float(end[1]),
+                    end_z=float(end[2]),
                 )
             )
     return records

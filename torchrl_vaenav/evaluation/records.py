@@ -19,6 +19,8 @@ class FlightRecord:
         side_collision: the collision was a side collision (paper section 4.7).
         steps: control steps flown.
         success: reached the end of the corridor.
+        end_y, end_z: where the flight ended in the corridor's cross-section (m; y across, 0 on the centre
+            line, z up from the floor), or None in records written before they were kept.
     """
 
     seed: int
@@ -29,6 +31,8 @@ class FlightRecord:
     side_collision: bool
     steps: int
     success: bool
+    end_y: float | None = None
+    end_z: float | None = None
 
 
 _FIELDS = {
@@ -41,6 +45,7 @@ _FIELDS = {
     "steps": int,
     "success": bool,
 }
+_OPTIONAL = {"end_y": float, "end_z": float}  # may be absent or null
 
 
 def _is(value, kind) -> bool:
@@ -78,13 +83,22 @@ def records_from_json(text: str, *, source: str = "records") -> dict[str, list[F
             raise ValueError(f"{source}: {name!r} should hold a list of records")
         records = []
         for i, row in enumerate(rows):
-            if not isinstance(row, dict) or set(row) != set(_FIELDS):
+            if not isinstance(row, dict) or not set(_FIELDS) <= set(row) <= set(_FIELDS) | set(_OPTIONAL):
                 got = sorted(row) if isinstance(row, dict) else type(row).__name__
-                raise ValueError(f"{source}: {name!r} record {i} has fields {got}, expected {sorted(_FIELDS)}")
+                raise ValueError(
+                    f"{source}: {name!r} record {i} has fields {got}, expected {sorted(_FIELDS)}"
+                    f" and optionally {sorted(_OPTIONAL)}"
+                )
             for field, kind in _FIELDS.items():
                 value = row[field]
                 if not _is(value, kind):
                     raise ValueError(f"{source}: {name!r} record {i}: {field}={value!r} is not {kind.__name__}")
-            records.append(FlightRecord(**{**row, "layout": tuple(row["layout"]), "distance": float(row["distance"])}))
+            for field, kind in _OPTIONAL.items():
+                value = row.get(field)
+                if value is not None and not _is(value, kind):
+                    raise ValueError(f"{source}: {name!r} record {i}: {field}={value!r} is not {kind.__name__} or null")
+            ends = {f: None if row.get(f) is None else float(row[f]) for f in _OPTIONAL}
+            fields = {f: row[f] for f in _FIELDS} | {"layout": tuple(row["layout"]), "distance": float(row["distance"])}
+            records.append(FlightRecord(**fields, **ends))
         out[name] = records
     return out
