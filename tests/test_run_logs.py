@@ -56,3 +56,25 @@ def test_the_offline_wandb_run_holds_the_video(tmp_path, gif):
     (run,) = (tmp_path / "run" / "wandb").glob("offline-run-*")
     media = list(run.glob("files/media/videos/**/*.gif"))
     assert len(media) == 1 and media[0].read_bytes() == gif.read_bytes()
+
+
+def test_eval_video_logs_a_flight_of_the_final_policy(tmp_path):
+    from PIL import Image
+    from smoke import smoke
+
+    from torchrl_vaenav.config import validate
+    from torchrl_vaenav.training import train
+
+    cfg = smoke(tmp_path, "single", **{"eval.video": True, "collector.total_frames": 200})
+    result = train(cfg)
+    out = tmp_path / "single"
+    gif = out / "eval" / "flight.gif"
+    with Image.open(gif) as img:
+        assert img.n_frames >= 1 and img.size[1] == 432
+    assert (out / "csv" / "videos" / "eval" / f"flight_{result.counters.frames}.gif").read_bytes() == gif.read_bytes()
+    for bad, message in (
+        ({"eval.video": 1}, "eval.video"),
+        ({"eval.video": True, "eval.final_flights": 0}, "needs eval.final_flights > 0"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            validate(smoke(tmp_path, "single", **bad))

@@ -121,6 +121,7 @@ class EvalConfig:
     flights: int = 10
     seed: int = 10_000  # test flights use seeds seed, seed + 1, ... (a non-negative integer)
     final_flights: int = 100
+    video: bool = False  # after the final evaluation: one test flight as <out>/eval/flight.gif, logged as a video
 
 
 @dataclass
@@ -241,6 +242,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _positive("eval.flights", cfg.eval.flights, integer=True)
     _seed("eval.seed", cfg.eval.seed)
     _positive("eval.final_flights", cfg.eval.final_flights, integer=True, allow_zero=True)
+    _flag("eval.video", cfg.eval.video)
+    if cfg.eval.video and not cfg.eval.final_flights:
+        raise ValueError("eval.video=true records a flight after the final evaluation; it needs eval.final_flights > 0")
     _seed("seed", cfg.seed)
     _text("output_dir", cfg.output_dir)
     _flag("resume", cfg.resume)

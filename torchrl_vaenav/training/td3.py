@@ -696,6 +696,18 @@ def _keep_previous(latest: Path, previous: Path) -> None:
     os.replace(tmp, previous)
 
 
+def _log_flight_video(trainer: Trainer, out: Path) -> Path:
+    """``eval.video``: fly the final policy (``latest.pt``, as the study scores it) once from the first
+    evaluation seed, write ``<out>/eval/flight.gif`` and log it through the run's logger."""
+    from torchrl_vaenav.agent_io import load_agent
+    from torchrl_vaenav.evaluation.video import record_flight
+
+    cfg = trainer.cfg
+    agent = load_agent(out / "latest.pt")
+    flight = record_flight(agent, out / "eval" / "flight.gif", layout=cfg.env.layout, seed=cfg.eval.seed)
+    return trainer.logger.log_video("eval/flight", flight["path"], trainer.counters.frames)
+
+
 def train(cfg: TrainConfig) -> TrainResult:
     """Train ``cfg.model.name`` with TD3 (and its VAE); checkpoints and logs go to ``cfg.output_dir``."""
     trainer = Trainer(cfg)
@@ -713,6 +725,8 @@ def train(cfg: TrainConfig) -> TrainResult:
                 out / "eval" / f"{layout}.records.json", records_to_json({cfg.model.name: trainer.last_records})
             )
             result.last_eval = final
+            if cfg.eval.video:
+                _log_flight_video(trainer, out)
     finally:
         trainer.close()
     return result
