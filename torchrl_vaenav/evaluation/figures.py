@@ -12,6 +12,7 @@ against avoidance, per obstacle (:func:`depth_avoidance_figure`).
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -323,7 +324,7 @@ def flight_ends_figure(
             what = f"O{obstacle.id}" if obstacle is not None else "past the last obstacle"
             ax.set_title(f"slot {slot} ({what}): {len(here)} ended", fontsize=8)
             if col == 0:
-                ax.set_ylabel(f"{name[:28]}\nz (m)", fontsize=7)
+                ax.set_ylabel("\n".join([*textwrap.wrap(name, 30)[:3], "z (m)"]), fontsize=7)
             if row == len(names) - 1:
                 ax.set_xlabel("y (m), left to right", fontsize=7)
     handles, labels = [], []

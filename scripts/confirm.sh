@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Confirmation runs of the whole-corridor recipes at the default budget (TrainConfig's defaults: 40,000 frames),
+# one recipe and seed per call, resumable like scripts/study.sh (a finished run is skipped, an interrupted one
+# resumes from latest.pt). Two calls fit two cores with one torch thread each:
+#
+#   OMP_NUM_THREADS=1 bash scripts/confirm.sh best 0 &  OMP_NUM_THREADS=1 bash scripts/confirm.sh paper 0 &
+#
+# Recipes (docs/training.md, "Whole-corridor levers, screened"):
+#   paper  the paper's protocol: start line, fixed train corridor, Table 3 reward; with the finish as a
+#          truncation, a frozen VAE fitted on poses over the corridor, and 3-step targets
+#   best   paper plus spread starts (env.start_spread=0.5), a departure from the paper's single start point
+# Runs land in runs/confirm/stm_<recipe>__<seed>, each flown 100 times on the train and rearranged corridors
+# (latest.pt into eval/, best.pt into eval_best/); `python recipes/report.py --collect runs/confirm --study
+# results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+recipe=${1:?usage: scripts/confirm.sh paper|best SEED}
+seed=${2:?usage: scripts/confirm.sh paper|best SEED}
+VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
+PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
+case $recipe in
+    paper) LEVERS=$PAPER ;;
+    best) LEVERS="$PAPER env.start_spread=0.5" ;;
+    *) echo "scripts/confirm.sh: recipe must be paper or best, got '$recipe'" >&2; exit 2 ;;
+esac
+STUDY_DIR=runs/confirm STUDY_RUNS="stm:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \
+    STUDY_EXTRA="eval.final_flights=0 logger.backend=csv $LEVERS" bash scripts/study.sh
