@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from torchrl_vaenav.checkpoint import write_text_atomic
-from torchrl_vaenav.evaluation.figures import training_curves
+from torchrl_vaenav.evaluation.figures import flight_ends_figure, training_curves
 from torchrl_vaenav.evaluation.stats import seed_aggregate
 from torchrl_vaenav.evaluation.study import (
     BEST,
@@ -284,6 +284,7 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None,
         )
         lines += ["## Training curves (Figures 10-13)", "", f"![training curves]({rel / curves.name})", ""]
         lines += [f"`{COMMAND}` from the logged scalars (`results/study/*/scalars`).", ""]
+    lines += _ends_section(trained, img, rel)
     table, rho = depth_vs_avoidance(trained, img / "results_depth_vs_avoidance.png")
     if table:
         lines += ["## Depth quality against avoidance, per obstacle", ""]
@@ -306,6 +307,34 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None,
     if discussion.is_file():
         lines += [discussion.read_text().strip(), ""]
     return write_text_atomic(out, "\n".join(lines))
+
+
+def _ends_section(trained: dict, img: Path, rel: Path) -> list[str]:
+    """Per group, where its runs' failed test flights on the train corridor ended (records that keep end
+    positions only; older ones are left out)."""
+    from torchrl_vaenav.sim.layouts import make_layout
+
+    figures = []
+    for group, runs in trained.items():
+        results = {
+            run.name: run.evals["train"]
+            for run in runs
+            if any(r.end_y is not None and not r.success for r in run.evals.get("train", []))
+        }
+        if results:
+            path = flight_ends_figure(results, img / f"ends_{group}.png", layout=make_layout("train"))
+            figures += [f"![where {group}'s failed flights ended]({rel / path.name})", ""]
+    if not figures:
+        return []
+    return [
+        "## Where the failed flights end (train corridor)",
+        "",
+        "Each failed test flight of `latest.pt` at its last position in the corridor's cross-section, on the "
+        'panel of the obstacle it was flying at, coloured by what it hit (docs/evaluation.md, "Where the failed '
+        'flights end"); one row per run. Runs evaluated before records kept end positions are not drawn.',
+        "",
+        *figures,
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,14 +24,24 @@ TRAIN = tuple(range(1, 10))
 REARRANGED = (7, 5, 8, 9, 2, 1, 6, 4, 3)
 
 
-def records(passed, layout=TRAIN):
+def records(passed, layout=TRAIN, ends=False):
     return [
-        FlightRecord(20_000 + i, layout, 4.0 * p, p, -1 if p == 9 else layout[p], p % 2 == 1, 10 * p, p == 9)
+        FlightRecord(
+            20_000 + i,
+            layout,
+            4.0 * p,
+            p,
+            -1 if p == 9 else layout[p],
+            p % 2 == 1,
+            10 * p,
+            p == 9,
+            *((0.1 * p, 1.0 + 0.2 * p) if ends else ()),
+        )
         for i, p in enumerate(passed)
     ]
 
 
-def fake_run(root, name, model, passed, *, hardware=None, updates=800, batch=128):
+def fake_run(root, name, model, passed, *, hardware=None, updates=800, batch=128, ends=False):
     run = root / name
     (run / "eval").mkdir(parents=True)
     (run / "config.json").write_text(json.dumps({"model": {"name": model}, "replay_buffer": {"batch_size": batch}}))
@@ -40,7 +50,7 @@ def fake_run(root, name, model, passed, *, hardware=None, updates=800, batch=128
         summary["hardware"] = hardware
     (run / "summary.json").write_text(json.dumps(summary))
     for stem, layout in (("train", TRAIN), ("rearranged", REARRANGED)):
-        (run / "eval" / f"{stem}.records.json").write_text(records_to_json({model: records(passed, layout)}))
+        (run / "eval" / f"{stem}.records.json").write_text(records_to_json({model: records(passed, layout, ends)}))
     scalars = run / "csv" / "scalars" / "train"
     scalars.mkdir(parents=True)
     for name_ in ("average_reward_of_20_flights", "average_distance_last_20_flights"):
@@ -105,7 +115,8 @@ def test_best_checkpoint_evaluations_are_kept_apart(tmp_path):
 
 def test_report_recipe_end_to_end(tmp_path):
     runs = tmp_path / "runs"
-    fake_run(runs, "stm__0", "stm", [9, 9, 3, 1])
+    fake_run(runs, "stm__0", "stm", [9, 9, 3, 1], ends=True)
+    (runs / "stm__0" / "eval" / "train.ends.png").write_bytes(b"png")
     fake_run(runs, "stm__1", "stm", [9, 2, 2, 0])
     fake_run(runs, "single__0", "single", [1, 1, 0, 0])
     fake_run(runs, "mobilenet__0", "mobilenet", [1, 0, 0, 0], updates=150, batch=32)
@@ -132,6 +143,10 @@ def test_report_recipe_end_to_end(tmp_path):
     assert "| mobilenet | 1 | 1000 | 150 x 32 | 100 | 1.0 |" in text and "| stm | 2 | 1000 | 800 x 128 |" in text
     assert text.rstrip().endswith("Hand-written.")
     assert (img / "results_curves.png").is_file()
+    # the flight-end figures: copied with the run, and drawn for the one group whose records keep end positions
+    assert (study / "stm__0" / "eval" / "train.ends.png").read_bytes() == b"png"
+    assert "## Where the failed flights end (train corridor)" in text and "(img/ends_stm.png)" in text
+    assert (img / "ends_stm.png").is_file() and not (img / "ends_single.png").exists()
     missing = subprocess.run(
         [sys.executable, "recipes/report.py", "--study", tmp_path / "nothing"], cwd=ROOT, capture_output=True, text=True
     )

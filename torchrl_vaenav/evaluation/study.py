@@ -111,7 +111,7 @@ def collect_run(run: str | Path, dest: str | Path, *, depth_frames=None) -> Path
         if (run / folder).is_dir():
             (dest / folder).mkdir(exist_ok=True)
             for path in (run / folder).glob("*"):
-                if path.suffix in (".csv", ".md", ".json"):
+                if path.suffix in (".csv", ".md", ".json", ".png"):  # .png: the flight-end figures
                     _copy(path, dest / folder / path.name)
     checkpoint = run / "latest.pt"
     if depth_frames is not None and checkpoint.is_file():
