@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import struct
 import tempfile
 from pathlib import Path
@@ -59,6 +60,38 @@ def atomic_write(path: str | os.PathLike, write) -> Path:
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+    _fsync_dir(path.parent)
+    return path
+
+
+def _fsync_tree(folder: Path) -> None:
+    """Flush every file under ``folder``, then every folder bottom-up (their entries), to disk."""
+    for root, dirs, files in os.walk(folder, topdown=False):
+        for name in files:
+            with open(os.path.join(root, name), "rb") as f:
+                os.fsync(f.fileno())
+        for name in dirs:
+            _fsync_dir(Path(root) / name)
+    _fsync_dir(folder)
+
+
+def write_dir_atomic(path: str | os.PathLike, write) -> Path:
+    """Write a folder atomically: ``write(tmp)`` fills a new temporary folder beside ``path``
+    (``.<name>.<random>.tmp``), every file and folder in it is fsynced, it is renamed to ``path`` and the
+    parent folder is fsynced. Readers see no folder at ``path`` or the whole of it; a kill leaves at most the
+    temporary folder. ``path`` must not exist yet (a folder cannot be renamed over a full one atomically)."""
+    path = Path(path)
+    if path.exists():
+        raise FileExistsError(f"{path} already exists: write_dir_atomic writes a new folder")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    try:
+        write(tmp)
+        _fsync_tree(tmp)
+        os.rename(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     _fsync_dir(path.parent)
     return path
 

@@ -92,6 +92,9 @@ class CollectorConfig:
 class ReplayBufferConfig:
     capacity: int = 50_000
     batch_size: int = 128
+    # dump the buffer beside each latest.pt (replay_buffer-<frames>-<id>/, the filled part: up to ~64 KB a
+    # transition) so that a resumed run continues with it instead of refilling it; false: neither written nor read
+    checkpoint: bool = True
 
 
 @dataclass
@@ -225,6 +228,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _validate_collector(cfg.collector)
     _positive("replay_buffer.capacity", cfg.replay_buffer.capacity, integer=True)
     _positive("replay_buffer.batch_size", cfg.replay_buffer.batch_size, integer=True)
+    _flag("replay_buffer.checkpoint", cfg.replay_buffer.checkpoint)
     if cfg.replay_buffer.batch_size > cfg.replay_buffer.capacity:
         raise ValueError(
             f"replay_buffer.batch_size ({cfg.replay_buffer.batch_size}) is larger than replay_buffer.capacity "

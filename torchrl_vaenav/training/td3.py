@@ -8,6 +8,10 @@ initial frames, ``vae.update_every`` frames earn one VAE update and each frame `
 (critic every update, actor and target networks every second), each from its own buffer sample and with
 its own optimiser -> the collector's workers receive the new weights -> evaluation, checkpoint and
 buffer-refresh schedules. The env's ``VAEEncode`` holds the encoder being trained.
+
+Each ``latest.pt`` is written with a dump of the replay buffer beside it (``replay_buffer.checkpoint``), so a
+resumed run continues with the buffer it had, its updates going on from the first batch; without a
+matching dump it warns and refills the buffer first.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import functools
 import json
 import math
 import os
+import shutil
 import sys
 import time
 import warnings
@@ -43,7 +48,7 @@ from torchrl_vaenav.models import ConvVAE, ModelSpec, make_agent, make_explorati
 from torchrl_vaenav.objectives import VAELoss
 from torchrl_vaenav.run_logs import RunLogger
 from torchrl_vaenav.training import buffer as rb
-from torchrl_vaenav.training.buffer import WORKER, loss_keys, refresh_states, sample_entries
+from torchrl_vaenav.training.buffer import DUMP_PREFIX, WORKER, loss_keys, refresh_states, sample_entries
 from torchrl_vaenav.training.collection import WorkerCollection
 
 __all__ = [
@@ -269,13 +274,19 @@ class Trainer:
         self.last_records: list = []
         self._skipped_in_a_row = {"vae": 0, "td3": 0}
         self._vae_lane: concurrent.futures.ThreadPoolExecutor | None = None  # see vae.concurrent
+        self.buffer_restored = False  # resumed with the buffer of its checkpoint (see _restore_buffer)
+        self._buffer_dump: str | None = None  # the buffer dump that latest.pt names
+        self._buffer_version = 0  # counts writes into the buffer: an unchanged buffer is not dumped twice
+        self._last_dump: tuple[tuple[int, int], dict] | None = None
         # resume=true continues latest.pt; without one (killed before its first checkpoint) the run starts
         # from scratch and drops the partial logs of the attempt before
         resume_step = None
         if cfg.resume:
             if (self.out / "latest.pt").is_file():
-                self.load_state_dict(self._latest_or_previous())
+                data = self._latest_or_previous()
+                self.load_state_dict(data)
                 self._anneal(self.counters.frames)  # the noise's scale is a function of the frames done
+                self._restore_buffer(data.get("replay_buffer"))
             resume_step = self.counters.frames
         self.logger = RunLogger(self.out, cfg, resume_step=resume_step)
 
@@ -344,8 +355,53 @@ class Trainer:
             warnings.warn(f"{err}; resuming from {previous} instead", stacklevel=3)
             return load_checkpoint(previous, kind=CHECKPOINT_KIND)
 
+    def _restore_buffer(self, record) -> None:
+        """Fill the buffer from the dump that the checkpoint's ``record`` names; where there is none, or it
+        does not match, warn and go on with an empty buffer (the run refills it, as before dumps existed)."""
+        if not self.cfg.replay_buffer.checkpoint:
+            return
+        refill = (
+            f"the resumed run refills its replay buffer: TD3 and VAE updates wait until it holds "
+            f"{self._start_after()} new transitions"
+        )
+        if record is None:
+            warnings.warn(
+                f"the checkpoint at {self.counters.frames} frames has no replay buffer dump (written with "
+                f"replay_buffer.checkpoint=false, or before buffers were checkpointed); {refill}",
+                stacklevel=3,
+            )
+            return
+        try:
+            keys_ = rb.buffer_keys(self.spec, n_steps=self.cfg.optim.n_steps)
+            rb.load_buffer(self.buffer, self.out, record, frames=self.counters.frames, keys=keys_)
+        except rb.BufferDumpError as err:
+            self.buffer = rb.make_replay_buffer(self.cfg.replay_buffer.capacity)  # nothing half-loaded
+            warnings.warn(f"{err}; {refill}", stacklevel=3)
+            return
+        self.buffer_restored = True
+        self._buffer_dump = record["dump"]
+        self._last_dump = ((self.counters.frames, self._buffer_version), record)
+
+    def _dump_buffer(self) -> dict:
+        """Dump the buffer beside ``latest.pt`` (:func:`~torchrl_vaenav.training.buffer.dump_buffer`), or reuse
+        the last dump when nothing was written into the buffer since (the final save after a scheduled one)."""
+        key = (self.counters.frames, self._buffer_version)
+        if (
+            self._last_dump is not None
+            and self._last_dump[0] == key
+            and (self.out / self._last_dump[1]["dump"]).is_dir()
+        ):
+            return self._last_dump[1]
+        record = rb.dump_buffer(self.buffer, self.out, frames=self.counters.frames)
+        self._last_dump = (key, record)
+        return record
+
     def save(self, name: str = "latest.pt") -> Path:
         """Write a checkpoint atomically; the one it replaces stays beside it as ``previous.pt``.
+
+        ``latest.pt`` is written after a dump of the replay buffer (``replay_buffer.checkpoint``), which it
+        names: the dump is complete before the checkpoint that names it exists, and the dump ``previous.pt``
+        names is deleted only once the new ``latest.pt`` is on disk (any other dump goes then too).
 
         Raises:
             FloatingPointError: a weight is not finite (the run diverged): nothing is written, so the last
@@ -355,9 +411,17 @@ class Trainer:
             payload = self.state_dict()
             _check_finite(payload, self.counters.frames)
             path = self.out / name
-            if name == "latest.pt" and path.is_file():
+            if name != "latest.pt":
+                return save_checkpoint(path, payload, kind=CHECKPOINT_KIND)
+            record = self._dump_buffer() if self.cfg.replay_buffer.checkpoint else None
+            payload["replay_buffer"] = record
+            if path.is_file():
                 _keep_previous(path, self.out / "previous.pt")
-            return save_checkpoint(path, payload, kind=CHECKPOINT_KIND)
+            previous_dump = self._buffer_dump  # the dump of the checkpoint that previous.pt now is
+            save_checkpoint(path, payload, kind=CHECKPOINT_KIND)
+            self._buffer_dump = None if record is None else record["dump"]
+            rb.remove_dumps(self.out, keep={self._buffer_dump, previous_dump} - {None})
+            return path
 
     # ------------------------------------------------------------------------------------ updates
     def _vae_update(self) -> dict:
@@ -423,6 +487,7 @@ class Trainer:
     def _refresh(self) -> None:
         with self.timing("refresh"):
             refresh_states(self.buffer, self.vae.encoder, self.spec, frames=self.cfg.model.frames)
+        self._buffer_version += 1
 
     # ------------------------------------------------------------------------------------ eval
     def evaluate(self, flights: int) -> dict:
@@ -466,11 +531,14 @@ class Trainer:
         cfg, c = self.cfg, self.counters
         if c.frames >= cfg.collector.total_frames:
             return self._finish(interrupted=False)
-        init_random = cfg.collector.init_random_frames if c.frames == 0 else 0
+        # a fresh run, or one resumed with its buffer, goes on with the random initial frames where they
+        # stopped; a resumed run that refills its buffer collects with its policy
+        continues = c.frames == 0 or self.buffer_restored
+        init_random = max(cfg.collector.init_random_frames - c.frames, 0) if continues else 0
         collector = self.make_collection(cfg.collector.total_frames - c.frames, init_random)
-        # updates start once the buffer holds the random initial frames (or, after a resume, as many
-        # frames collected by the current policy)
-        start_after = max(cfg.collector.init_random_frames, cfg.replay_buffer.batch_size, cfg.vae.batch_size)
+        # updates start once the buffer holds the random initial frames (or, after a resume without the
+        # buffer, as many frames collected by the current policy); a restored buffer holds them already
+        start_after = self._start_after()
         td3_due, vae_due = PerFrame(cfg.optim.utd_ratio), PerFrame(1 / cfg.vae.update_every)
         eval_due = Every(cfg.eval.every_frames, c.frames)
         ckpt_due = Every(cfg.checkpoint_every, c.frames)
@@ -486,6 +554,7 @@ class Trainer:
                     self.timing.collect += time.perf_counter() - t_collect
                     data[WORKER] = collector.worker_ids(data)
                     c.frames += rb.store(self.buffer, self._transitions(data).reshape(-1), self.spec, n_steps=n_steps)
+                    self._buffer_version += 1
                     self._anneal(data.numel())
                     data = data.reshape(-1)
                     bar.update(data.numel())
@@ -512,6 +581,11 @@ class Trainer:
                 collector.shutdown()
         self.save()
         return self._finish(interrupted=stop.requested)
+
+    def _start_after(self) -> int:
+        """Transitions the buffer holds before the first update."""
+        cfg = self.cfg
+        return max(cfg.collector.init_random_frames, cfg.replay_buffer.batch_size, cfg.vae.batch_size)
 
     def _anneal(self, frames: int) -> None:
         """Decay the exploration noise by ``frames`` (``collector.exploration_final_scale``)."""
@@ -672,6 +746,8 @@ def _prepare_output_dir(out: Path, *, resume: bool) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     for stale in out.glob(".*.pt.*.tmp"):  # a checkpoint write that a kill interrupted
         stale.unlink()
+    for stale in out.glob(f".{DUMP_PREFIX}*.tmp"):  # a buffer dump that a kill interrupted
+        shutil.rmtree(stale)
     return out
 
 

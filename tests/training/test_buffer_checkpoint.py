@@ -1,0 +1,248 @@
+"""The replay buffer checkpointed beside latest.pt: dumped atomically, restored on resume, refused (with a
+warning and a refill) when missing, damaged or not the one latest.pt names."""
+
+import dataclasses
+import os
+import warnings
+from pathlib import Path
+
+import pytest
+import torch
+from smoke import smoke
+from tensordict import NonTensorData, TensorDict
+
+from torchrl_vaenav.agent_io import CHECKPOINT_KIND
+from torchrl_vaenav.checkpoint import load_checkpoint
+from torchrl_vaenav.config import validate
+from torchrl_vaenav.training import Trainer
+from torchrl_vaenav.training import buffer as rb
+from torchrl_vaenav.training.buffer import BufferDumpError, dump_buffer, load_buffer, remove_dumps, stored
+
+KEYS = ["pixels", "worker", ("next", "done")]
+
+
+def _batch(n: int, start: int = 0) -> TensorDict:
+    g = torch.Generator().manual_seed(start)
+    return TensorDict(
+        {
+            "pixels": torch.randint(0, 255, (n, 3, 8, 8), dtype=torch.uint8, generator=g),
+            "worker": torch.arange(start, start + n).unsqueeze(-1),
+            "next": {"done": torch.rand(n, 1, generator=g) > 0.9},
+        },
+        [n],
+    )
+
+
+def _filled(capacity: int, *batches: int):
+    buffer = rb.make_replay_buffer(capacity)
+    start = 0
+    for n in batches:
+        buffer.extend(_batch(n, start))
+        start += n
+    return buffer
+
+
+@pytest.mark.parametrize("batches", [(30, 20), (40, 40, 15)], ids=["part-filled", "full-and-wrapped"])
+def test_a_dump_restores_the_same_buffer(tmp_path, batches):
+    buffer = _filled(64, *batches)
+    record = dump_buffer(buffer, tmp_path, frames=sum(batches))
+    restored = rb.make_replay_buffer(64)
+    load_buffer(restored, tmp_path, record, frames=sum(batches), keys=KEYS)
+    assert len(restored) == len(buffer) and restored.write_count == buffer.write_count
+    assert (stored(restored) == stored(buffer)).all()
+    # the next write lands where it would have landed in the buffer that was dumped
+    buffer.extend(_batch(5, 999))
+    restored.extend(_batch(5, 999))
+    assert (stored(restored) == stored(buffer)).all()
+
+
+def test_a_dump_is_written_atomically(tmp_path, monkeypatch):
+    buffer = _filled(64, 30)
+    first = dump_buffer(buffer, tmp_path, frames=30)
+    buffer.extend(_batch(10, 30))
+
+    def killed(path):  # the writer's dump never finishes: as if the process died in the middle
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(buffer.writer, "dumps", killed)
+    with pytest.raises(KeyboardInterrupt):
+        dump_buffer(buffer, tmp_path, frames=40)
+    # no half-written dump under a final name, no temporary folder; the previous dump intact and loadable
+    assert sorted(p.name for p in tmp_path.iterdir()) == [first["dump"]]
+    load_buffer(rb.make_replay_buffer(64), tmp_path, first, frames=30, keys=KEYS)
+    # a temporary folder that a SIGKILL leaves behind is never taken for a dump, and is removed
+    (tmp_path / f".{rb.DUMP_PREFIX}40-abcd.x.tmp" / "storage").mkdir(parents=True)
+    assert remove_dumps(tmp_path, keep={first["dump"]}) == [f".{rb.DUMP_PREFIX}40-abcd.x.tmp"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [first["dump"]]
+
+
+def _flip_a_byte(path: Path) -> None:
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize(
+    ("damage", "match"),
+    [
+        (lambda d: _flip_a_byte(d / "storage" / "pixels.memmap"), "is damaged: \\['storage/pixels.memmap'\\]"),
+        (lambda d: (d / "storage" / "next" / "done.memmap").unlink(), "incomplete or altered: missing"),
+        (lambda d: (d / "storage" / "pickle.pkl").write_bytes(b"x"), "incomplete or altered: .* extra"),
+        (lambda d: os.rename(d, d.with_name(d.name + "-moved")), "does not exist"),
+    ],
+    ids=["flipped-byte", "missing-file", "extra-file", "missing-dump"],
+)
+def test_a_damaged_or_altered_dump_is_refused(tmp_path, damage, match):
+    buffer = _filled(64, 30)
+    record = dump_buffer(buffer, tmp_path, frames=30)
+    damage(tmp_path / record["dump"])
+    fresh = rb.make_replay_buffer(64)
+    with pytest.raises(BufferDumpError, match=match):
+        load_buffer(fresh, tmp_path, record, frames=30, keys=KEYS)
+    assert len(fresh) == 0
+
+
+def test_a_dump_of_another_checkpoint_or_buffer_is_refused(tmp_path):
+    buffer = _filled(64, 40, 40)
+    record = dump_buffer(buffer, tmp_path, frames=80)
+    with pytest.raises(BufferDumpError, match="written at 80 frames, the checkpoint at 100"):
+        load_buffer(rb.make_replay_buffer(64), tmp_path, record, frames=100, keys=KEYS)
+    with pytest.raises(BufferDumpError, match="capacity 64 \\(full\\); this buffer's capacity is 128"):
+        load_buffer(rb.make_replay_buffer(128), tmp_path, record, frames=80, keys=KEYS)
+    with pytest.raises(BufferDumpError, match="holds .* this run stores"):
+        load_buffer(rb.make_replay_buffer(64), tmp_path, record, frames=80, keys=["pixels"])
+    with pytest.raises(BufferDumpError, match="record is malformed"):
+        load_buffer(rb.make_replay_buffer(64), tmp_path, {"dump": record["dump"]}, frames=80, keys=KEYS)
+    with pytest.raises(BufferDumpError, match="names no replay buffer dump of ours"):
+        load_buffer(rb.make_replay_buffer(64), tmp_path, {**record, "dump": "../elsewhere"}, frames=80, keys=KEYS)
+
+
+class _Payload:
+    def __init__(self, marker: str) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.write_text, (Path(self.marker), "ran"))
+
+
+def test_a_dump_holding_a_pickle_is_never_unpickled(tmp_path):
+    """Even a crafted dump whose record matches it (a forged latest.pt) loads without unpickling."""
+    marker = tmp_path / "marker"
+    buffer = _filled(64, 10)
+    record = dump_buffer(buffer, tmp_path / "run", frames=10)
+    crafted = TensorDict({**stored(buffer).to_dict(), "evil": NonTensorData(_Payload(str(marker)), batch_size=[10])})
+    dump = tmp_path / "run" / record["dump"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        crafted.memmap(dump / "storage", existsok=True)
+    assert any("pickle" in p.name for p in (dump / "storage").rglob("*")), "the crafted dump holds a pickle"
+    record = {**record, "files": rb._digests(dump)}
+    with pytest.raises(BufferDumpError, match="cannot be read|holds"):
+        load_buffer(rb.make_replay_buffer(64), tmp_path / "run", record, frames=10, keys=[*KEYS, "evil"])
+    assert not marker.exists(), "the pickle's payload ran"
+
+
+# ------------------------------------------------------------------------------------------- the trainer
+def _cfg(tmp_path, **changes):
+    # updates start after 200 frames: a resume at 200 that refilled its buffer would wait another 200
+    cfg = smoke(tmp_path, "stm", **{"eval.final_flights": 0, "eval.every_frames": 10_000, **changes})
+    cfg.collector.init_random_frames, cfg.collector.total_frames = 200, 200
+    return cfg
+
+
+def _resumed(cfg, total_frames: int):
+    resumed = dataclasses.replace(cfg, resume=True)
+    resumed.collector = dataclasses.replace(cfg.collector, total_frames=total_frames)
+    return resumed
+
+
+def _dumps(out) -> list[str]:
+    return sorted(p.name for p in Path(out).iterdir() if rb.DUMP_PREFIX in p.name)
+
+
+def test_resume_restores_the_buffer_and_updates_at_once(tmp_path):
+    cfg = _cfg(tmp_path / "killed")
+    trainer = Trainer(cfg)
+    trainer.run()
+    trainer.close()
+    before = stored(trainer.buffer).clone()
+    counters = trainer.counters
+    assert counters.frames == 200 and counters.td3_updates == 20 and counters.vae_updates == 2 + 10
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # a restored buffer warns of nothing
+        resumed = Trainer(_resumed(cfg, 300))
+    assert resumed.buffer_restored
+    assert len(resumed.buffer) == len(before) == 200 and resumed.buffer.write_count == 200
+    assert (stored(resumed.buffer) == before).all(), "the same transitions, in the same slots"
+    result = resumed.run()
+    resumed.close()
+    # the first batch after the resume earns its updates (100 frames: 20 TD3 and 10 VAE), as in a run never killed
+    assert result.counters.td3_updates == 40 and result.counters.vae_updates == 22
+
+    reference = Trainer(_resumed(_cfg(tmp_path / "uninterrupted"), 300))  # resume=true on an empty folder
+    reference.run()
+    reference.close()
+    assert (reference.counters.td3_updates, reference.counters.vae_updates) == (40, 22)
+    assert len(reference.buffer) == len(resumed.buffer) == 300
+
+
+def test_dumps_follow_latest_and_previous(tmp_path):
+    cfg = _cfg(tmp_path)
+    cfg.collector.total_frames = 400
+    trainer = Trainer(cfg)
+    trainer.run()
+    trainer.close()
+    out = Path(cfg.output_dir)
+    latest = load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)["replay_buffer"]
+    previous = load_checkpoint(out / "previous.pt", kind=CHECKPOINT_KIND)["replay_buffer"]
+    assert latest["frames"] == latest["length"] == 400 and previous["frames"] == 400
+    # the final save after the one at 400 frames reuses that dump: one dump, named by both checkpoints
+    assert _dumps(out) == [latest["dump"]] == [previous["dump"]]
+
+
+@pytest.mark.parametrize(
+    ("damage", "match"),
+    [
+        (lambda out, name: __import__("shutil").rmtree(out / name), "does not exist"),
+        (lambda out, name: _flip_a_byte(out / name / "storage" / "pixels.memmap"), "is damaged"),
+    ],
+    ids=["missing", "damaged"],
+)
+def test_a_missing_or_damaged_dump_warns_and_refills(tmp_path, damage, match):
+    cfg = _cfg(tmp_path)
+    trainer = Trainer(cfg)
+    trainer.run()
+    trainer.close()
+    out = Path(cfg.output_dir)
+    damage(out, load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)["replay_buffer"]["dump"])
+    refill = "; the resumed run refills its replay buffer: TD3 and VAE updates wait until it holds 200 new"
+    with pytest.warns(UserWarning, match=f"{match}.*{refill}"):
+        resumed = Trainer(_resumed(cfg, 300))
+    assert not resumed.buffer_restored and len(resumed.buffer) == 0
+    result = resumed.run()
+    resumed.close()
+    # as before buffers were checkpointed: the 100 new frames are fewer than the 200 the updates wait for
+    assert result.counters.frames == 300 and result.counters.td3_updates == 20
+    assert len(_dumps(out)) == 1, "a new dump replaces the unusable one"
+
+
+def test_replay_buffer_checkpoint_false_writes_and_reads_none(tmp_path):
+    with pytest.raises(ValueError, match="replay_buffer.checkpoint must be true or false, got 'yes'"):
+        validate(_cfg(tmp_path, **{"replay_buffer.checkpoint": "yes"}))
+    cfg = _cfg(tmp_path, **{"replay_buffer.checkpoint": False})
+    trainer = Trainer(cfg)
+    trainer.run()
+    trainer.close()
+    out = Path(cfg.output_dir)
+    assert _dumps(out) == [] and load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)["replay_buffer"] is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # refilling is what was asked for: no warning
+        resumed = Trainer(_resumed(cfg, 300))
+    resumed.close()
+    assert not resumed.buffer_restored and len(resumed.buffer) == 0
+    # a checkpoint without a dump, resumed with replay_buffer.checkpoint=true: a warning, then a refill
+    again = _resumed(cfg, 300)
+    again.replay_buffer = dataclasses.replace(cfg.replay_buffer, checkpoint=True)
+    with pytest.warns(UserWarning, match="has no replay buffer dump"):
+        Trainer(again).close()
