@@ -82,6 +82,7 @@ BAD = [  # (field, value, message)
         r"replay_buffer\.batch_size \(128\) is larger than replay_buffer\.capacity \(100\)",
     ),
     ("replay_buffer.batch_size", -1, f"replay_buffer.batch_size {INTEGER} > 0"),
+    ("replay_buffer.checkpoint", "yes", r"replay_buffer\.checkpoint must be true or false, got 'yes'"),
     ("optim.actor_lr", 0.0, f"optim.actor_lr {NUMBER} > 0"),
     ("optim.critic_lr", INF, f"optim.critic_lr {NUMBER} > 0, got inf"),
     ("optim.gamma", 1.0, r"optim\.gamma must lie in \(0, 1\), got 1\.0"),

@@ -5,6 +5,7 @@ from smoke import smoke
 
 from torchrl_vaenav.agent_io import load_agent
 from torchrl_vaenav.evaluation import fly_policy, fly_reference
+from torchrl_vaenav.reliability.kill import KillReport, _compare_updates
 from torchrl_vaenav.reliability.kill import run as kill_trials
 from torchrl_vaenav.reliability.parallel import killed_worker
 from torchrl_vaenav.reliability.soak import run as soak
@@ -34,6 +35,38 @@ def test_kill_trials_short(tmp_path):
     assert report.trials >= 1
     if report.compared_at_frames is not None:  # a checkpoint written before any resume is reproducible
         assert report.max_weight_difference == 0.0
+
+
+def _run_dir(path, loss_steps):
+    scalars = path / "csv" / "scalars" / "train"
+    scalars.mkdir(parents=True)
+    (scalars / "loss_qvalue.csv").write_text("".join(f"{s},0.5\n" for s in loss_steps))
+    return path
+
+
+def test_update_counts_are_compared_within_one_batch(tmp_path):
+    """The kill harness's bar: a resumed run's TD3/VAE update counts and buffer size within one collector batch
+    of an uninterrupted run's, and a TD3 loss point wherever the uninterrupted run has one."""
+
+    def ckpt(td3, vae, size):
+        return {"counters": {"td3_updates": td3, "vae_updates": vae}, "replay_buffer": {"length": size}}
+
+    reference = _run_dir(tmp_path / "reference", range(200, 1001, 100))
+    report = KillReport()
+    _compare_updates(
+        ckpt(800, 82, 1000), ckpt(800, 82, 1000), _run_dir(tmp_path / "a", range(200, 1001, 100)), reference, report
+    )
+    assert report.problems == [] and report.loss_curve_points_missing == 0
+    # a resume that refilled its buffer: 200 frames without updates, and without the buffer's older transitions
+    report = KillReport()
+    refilled = _run_dir(tmp_path / "b", [200, 300, 600, 700, 800, 900, 1000])
+    _compare_updates(ckpt(600, 62, 1000), ckpt(800, 82, 1000), refilled, reference, report)
+    assert report.td3_updates == 600 and report.reference_td3_updates == 800
+    lacks = "the TD3 loss curve lacks 2 points the uninterrupted run has"
+    assert [p.split(":")[0] for p in report.problems] == ["TD3 updates", "VAE updates", lacks]
+    report = KillReport()
+    _compare_updates({**ckpt(800, 82, 0), "replay_buffer": None}, ckpt(800, 82, 1000), reference, reference, report)
+    assert report.buffer_size is None and report.problems[0].startswith("replay buffer size: None")
 
 
 def test_soak_short():

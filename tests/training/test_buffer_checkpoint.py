@@ -2,7 +2,9 @@
 warning and a refill) when missing, damaged or not the one latest.pt names."""
 
 import dataclasses
+import multiprocessing
 import os
+import signal
 import warnings
 from pathlib import Path
 
@@ -56,23 +58,31 @@ def test_a_dump_restores_the_same_buffer(tmp_path, batches):
     assert (stored(restored) == stored(buffer)).all()
 
 
-def test_a_dump_is_written_atomically(tmp_path, monkeypatch):
+def _dump_killed_midway(buffer, folder) -> None:
+    """In a child process: dump ``buffer`` and SIGKILL the process once the storage is written, before the writer."""
+
+    def killed(path):
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    buffer.writer.dumps = killed
+    dump_buffer(buffer, folder, frames=40)
+
+
+def test_a_dump_is_written_atomically(tmp_path):
     buffer = _filled(64, 30)
     first = dump_buffer(buffer, tmp_path, frames=30)
     buffer.extend(_batch(10, 30))
-
-    def killed(path):  # the writer's dump never finishes: as if the process died in the middle
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(buffer.writer, "dumps", killed)
-    with pytest.raises(KeyboardInterrupt):
-        dump_buffer(buffer, tmp_path, frames=40)
-    # no half-written dump under a final name, no temporary folder; the previous dump intact and loadable
-    assert sorted(p.name for p in tmp_path.iterdir()) == [first["dump"]]
+    child = multiprocessing.get_context("fork").Process(target=_dump_killed_midway, args=(buffer, tmp_path))
+    child.start()
+    child.join(60)
+    assert child.exitcode == -signal.SIGKILL
+    # the kill left a temporary folder, with the storage in it, and no half-written dump under a final name
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert len(left) == 2 and left[1] == first["dump"] and left[0].startswith(f".{rb.DUMP_PREFIX}40-")
+    assert left[0].endswith(".tmp") and (tmp_path / left[0] / "storage" / "pixels.memmap").is_file()
+    # the previous dump is intact and loads; the temporary folder is never taken for a dump, and is removed
     load_buffer(rb.make_replay_buffer(64), tmp_path, first, frames=30, keys=KEYS)
-    # a temporary folder that a SIGKILL leaves behind is never taken for a dump, and is removed
-    (tmp_path / f".{rb.DUMP_PREFIX}40-abcd.x.tmp" / "storage").mkdir(parents=True)
-    assert remove_dumps(tmp_path, keep={first["dump"]}) == [f".{rb.DUMP_PREFIX}40-abcd.x.tmp"]
+    assert remove_dumps(tmp_path, keep={first["dump"]}) == [left[0]]
     assert sorted(p.name for p in tmp_path.iterdir()) == [first["dump"]]
 
 
@@ -187,18 +197,45 @@ def test_resume_restores_the_buffer_and_updates_at_once(tmp_path):
     assert len(reference.buffer) == len(resumed.buffer) == 300
 
 
-def test_dumps_follow_latest_and_previous(tmp_path):
+def test_a_resume_before_the_random_frames_are_done_finishes_them(tmp_path, monkeypatch):
     cfg = _cfg(tmp_path)
-    cfg.collector.total_frames = 400
+    cfg.collector.total_frames = 100
     trainer = Trainer(cfg)
     trainer.run()
     trainer.close()
-    out = Path(cfg.output_dir)
-    latest = load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)["replay_buffer"]
-    previous = load_checkpoint(out / "previous.pt", kind=CHECKPOINT_KIND)["replay_buffer"]
-    assert latest["frames"] == latest["length"] == 400 and previous["frames"] == 400
-    # the final save after the one at 400 frames reuses that dump: one dump, named by both checkpoints
-    assert _dumps(out) == [latest["dump"]] == [previous["dump"]]
+    resumed = Trainer(_resumed(cfg, 300))
+    asked = []
+    make_collection = resumed.make_collection
+    monkeypatch.setattr(resumed, "make_collection", lambda *a: (asked.append(a), make_collection(*a))[1])
+    result = resumed.run()
+    resumed.close()
+    assert resumed.buffer_restored and asked == [(200, 100)], "200 frames to go, the last 100 random ones first"
+    assert (result.counters.td3_updates, result.counters.vae_updates) == (40, 22), "as uninterrupted (see above)"
+
+
+def test_dumps_follow_latest_and_previous(tmp_path):
+    trainer = Trainer(_cfg(tmp_path))
+    out = trainer.out
+
+    def named(name):
+        return load_checkpoint(out / name, kind=CHECKPOINT_KIND)["replay_buffer"]["dump"]
+
+    try:
+        seen = []
+        for frames in (100, 200, 300):
+            trainer.buffer.extend(_batch(10, frames))
+            trainer.counters.frames = frames
+            trainer.save()
+            seen.append(named("latest.pt"))
+            # the dump latest.pt names and the one previous.pt names, no other
+            assert _dumps(out) == sorted(set(seen[-2:])), frames
+            if len(seen) > 1:
+                assert named("previous.pt") == seen[-2]
+        # a save with nothing new in the buffer (the final save after a scheduled one) reuses its dump
+        trainer.save()
+        assert named("latest.pt") == named("previous.pt") == seen[-1] and _dumps(out) == [seen[-1]]
+    finally:
+        trainer.close()
 
 
 @pytest.mark.parametrize(

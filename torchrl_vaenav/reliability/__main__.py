@@ -21,6 +21,15 @@ def main(argv: list[str] | None = None) -> int:
     kill.add_argument("--model", default="stm")
     kill.add_argument("--out", default="runs/reliability/kill")
     kill.add_argument("--no-compare", action="store_true", help="skip the uninterrupted reference runs")
+    kill.add_argument(
+        "--kill-window",
+        type=float,
+        nargs=2,
+        default=(5.0, 15.0),
+        metavar=("LO", "HI"),
+        help="random kills land uniformly LO..HI seconds after a launch (widen it on a busy machine)",
+    )
+    kill.add_argument("--write-every", type=int, default=3, help="every n-th kill waits for a write (0: none)")
     soak = sub.add_parser("soak", help="memory over a long training run")
     soak.add_argument("--frames", type=int, default=100_000)
     soak.add_argument("--utd-ratio", type=float, default=0.1, help="TD3 updates per frame (0.1: 10,000 per 100k)")
@@ -36,12 +45,19 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.trials < 1:
             parser.error(f"--trials must be at least 1, got {args.trials}")
+        lo, hi = args.kill_window
+        if not 0 < lo <= hi:
+            parser.error(f"--kill-window needs 0 < LO <= HI, got {lo} {hi}")
+        if args.write_every < 0:
+            parser.error(f"--write-every must be at least 0, got {args.write_every}")
         report = run(
             args.out,
             trials=args.trials,
             total_frames=args.frames,
             model=args.model,
             compare=not args.no_compare,
+            kill_window=(lo, hi),
+            write_every=args.write_every,
             progress=lambda m: print(m, file=sys.stderr),
         )
         result = {**dataclasses.asdict(report), "data_lost": report.data_lost}

@@ -4,15 +4,20 @@ and resumed each time; then every invariant that protects a researcher's hours i
     python -m torchrl_vaenav.reliability kill --trials 20 --out runs/reliability/kill
 
 After every kill: ``latest.pt`` (when one was written) loads (``weights_only``) and is not corrupt; no
-temporary file is mistaken for a checkpoint. At the end (one last uninterrupted resume to the frame budget):
+temporary file is mistaken for a checkpoint. Kills that wait for a write land, in turn, inside a replay
+buffer dump and inside a ``latest.pt`` write. At the end (one last uninterrupted resume to the frame budget):
 the frame counter reaches the budget, the CSV curves hold every batch exactly once (no gap, no duplicate),
 and the first kill's checkpoint is compared with an uninterrupted run of the same seed stopped at the same
-frame count.
+frame count. With ``compare_after_resumes``, the killed-and-resumed run's TD3 and VAE update counts and
+replay buffer size must lie within one collector batch of those of an uninterrupted run to the full budget
+(a resume that refilled its buffer would lose ``init_random_frames`` of updates), and its TD3 loss curve must
+have a point at every batch where the uninterrupted run's has one.
 """
 
 from __future__ import annotations
 
 import csv
+import math
 import os
 import random
 import shutil
@@ -27,15 +32,23 @@ import torch
 
 from torchrl_vaenav.agent_io import CHECKPOINT_KIND
 from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint
+from torchrl_vaenav.config import TrainConfig
+from torchrl_vaenav.training.buffer import DUMP_PREFIX
 
 ROOT = Path(__file__).resolve().parents[2]
 FRAMES_PER_BATCH = 100
+# the smoke preset's update rates (recipes/config/preset/smoke.yaml leaves them at TrainConfig's defaults):
+# one collector batch earns this many updates, the bar for a resumed run's update counts
+TD3_PER_BATCH = math.ceil(FRAMES_PER_BATCH * TrainConfig().optim.utd_ratio)
+VAE_PER_BATCH = math.ceil(FRAMES_PER_BATCH / TrainConfig().vae.update_every)
+REFILL_WARNING = "refills its replay buffer"  # what a resume without a usable buffer dump warns
 
 
 @dataclass
 class KillReport:
     trials: int = 0
     kills_during_write: int = 0
+    kills_during_buffer_dump: int = 0  # of kills_during_write
     kills_before_first_checkpoint: int = 0
     corrupt_checkpoints: int = 0
     resumed_from: list[int] = field(default_factory=list)
@@ -46,6 +59,15 @@ class KillReport:
     compared_at_frames: int | None = None
     max_weight_difference: float | None = None  # a checkpoint written before any resume vs uninterrupted
     max_weight_difference_after_resumes: float | None = None  # the final checkpoint vs uninterrupted
+    buffer_refills: int = 0  # resumes that found no usable buffer dump (and refilled the buffer)
+    # the killed-and-resumed run at the budget, and an uninterrupted run of the same seed (compare_after_resumes)
+    td3_updates: int | None = None
+    vae_updates: int | None = None
+    buffer_size: int | None = None
+    reference_td3_updates: int | None = None
+    reference_vae_updates: int | None = None
+    reference_buffer_size: int | None = None
+    loss_curve_points_missing: int | None = None  # batches with a TD3 loss in the reference but not here
     seconds: float = 0.0
     problems: list[str] = field(default_factory=list)
 
@@ -84,11 +106,12 @@ def _checkpoint_frames(path: Path) -> int | None:
     return int(load_checkpoint(path, kind=CHECKPOINT_KIND)["counters"]["frames"])
 
 
-def _kill_during_write(proc: subprocess.Popen, out: Path, timeout: float) -> bool:
-    """Poll for a checkpoint's temporary file and kill the moment one appears (True if it did)."""
+def _kill_during_write(proc: subprocess.Popen, out: Path, timeout: float, pattern: str = ".latest.pt.*.tmp") -> bool:
+    """Poll for a temporary file or folder matching ``pattern`` (a checkpoint's, a buffer dump's) and kill the
+    moment one appears (True if it did)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and proc.poll() is None:
-        if any(out.glob(".latest.pt.*.tmp")):
+        if any(out.glob(pattern)):
             proc.send_signal(signal.SIGKILL)
             proc.wait()
             return True
@@ -106,6 +129,43 @@ def _csv_check(out: Path, report: KillReport) -> None:
     report.csv_gaps = len(set(expected) - set(steps))
     if sorted(steps) != steps:
         report.problems.append("CSV steps are not in increasing order")
+
+
+def _steps(out: Path, name: str) -> set[int]:
+    path = out / "csv" / "scalars" / f"{name}.csv"
+    if not path.is_file():
+        return set()
+    with open(path, newline="") as f:
+        return {int(float(row[0])) for row in csv.reader(f) if row}
+
+
+def _compare_updates(run: dict, reference: dict, run_dir: Path, reference_dir: Path, report: KillReport) -> None:
+    """Update counts, buffer size and TD3 loss curve of the resumed run against the uninterrupted one."""
+
+    def size(ckpt: dict) -> int | None:
+        record = ckpt.get("replay_buffer")
+        return None if record is None else int(record["length"])
+
+    report.td3_updates, report.vae_updates = run["counters"]["td3_updates"], run["counters"]["vae_updates"]
+    report.reference_td3_updates = reference["counters"]["td3_updates"]
+    report.reference_vae_updates = reference["counters"]["vae_updates"]
+    report.buffer_size, report.reference_buffer_size = size(run), size(reference)
+    bars = [
+        ("TD3 updates", report.td3_updates, report.reference_td3_updates, TD3_PER_BATCH),
+        ("VAE updates", report.vae_updates, report.reference_vae_updates, VAE_PER_BATCH),
+        ("replay buffer size", report.buffer_size, report.reference_buffer_size, FRAMES_PER_BATCH),
+    ]
+    for what, got, expected, bar in bars:
+        if got is None or expected is None or abs(got - expected) > bar:
+            report.problems.append(
+                f"{what}: {got} after the kills and resumes, {expected} uninterrupted (bar: within one batch, {bar})"
+            )
+    curve = "train/loss_qvalue"
+    report.loss_curve_points_missing = len(_steps(reference_dir, curve) - _steps(run_dir, curve))
+    if report.loss_curve_points_missing:
+        report.problems.append(
+            f"the TD3 loss curve lacks {report.loss_curve_points_missing} points the uninterrupted run has"
+        )
 
 
 def _max_difference(a: dict, b: dict) -> float:
@@ -159,8 +219,10 @@ def run(
         before = _checkpoint_frames(run_dir / "latest.pt")
         proc = _launch(_command(run_dir, total_frames, resume=True, seed=seed, model=model), log)
         during = write_every > 0 and trial % write_every == write_every - 1
+        in_dump = during and (trial // write_every) % 2 == 0  # in turn: a buffer dump, a latest.pt write
         if during:
-            killed = _kill_during_write(proc, run_dir, timeout=kill_window[1] + 30)
+            pattern = f".{DUMP_PREFIX}*.tmp" if in_dump else ".latest.pt.*.tmp"
+            killed = _kill_during_write(proc, run_dir, timeout=kill_window[1] + 30, pattern=pattern)
         else:
             try:
                 proc.wait(timeout=rng.uniform(*kill_window))
@@ -176,6 +238,7 @@ def run(
             break
         report.trials += 1
         report.kills_during_write += during
+        report.kills_during_buffer_dump += in_dump
         try:
             frames = _checkpoint_frames(run_dir / "latest.pt")
         except CheckpointError as err:
@@ -191,10 +254,8 @@ def run(
             if first_copy is None and frames > 0:
                 first_copy = out / f"first_kill_{frames}.pt"
                 shutil.copy2(run_dir / "latest.pt", first_copy)
-        progress(
-            f"trial {trial}: killed {'during a checkpoint write' if during else 'at a random time'}; "
-            f"latest.pt at {frames} frames"
-        )
+        when = ("during a buffer dump" if in_dump else "during a checkpoint write") if during else "at a random time"
+        progress(f"trial {trial}: killed {when}; latest.pt at {frames} frames")
     final = _launch(_command(run_dir, total_frames, resume=True, seed=seed, model=model), log)
     if final.wait() != 0:
         report.problems.append(f"the final resume exited with {final.returncode} (see {log})")
@@ -202,12 +263,14 @@ def run(
     if report.final_frames != total_frames:
         report.problems.append(f"the run ended at {report.final_frames} frames, not {total_frames}")
     _csv_check(run_dir, report)
+    report.buffer_refills = log.read_text(errors="replace").count(REFILL_WARNING)
     if compare:
         final = load_checkpoint(run_dir / "latest.pt", kind=CHECKPOINT_KIND)
         if compare_after_resumes:
             reference = _reference(out / "uninterrupted_full", total_frames, seed, model, log, report)
             if reference is not None:
                 report.max_weight_difference_after_resumes = _max_difference(final, reference)
+                _compare_updates(final, reference, run_dir, out / "uninterrupted_full", report)
         if first_copy is not None:
             frames = int(first_copy.stem.rsplit("_", 1)[1])
             reference = _reference(out / "uninterrupted_first", frames, seed, model, log, report)
