@@ -30,6 +30,14 @@ def main(argv: list[str] | None = None) -> int:
         help="random kills land uniformly LO..HI seconds after a launch (widen it on a busy machine)",
     )
     kill.add_argument("--write-every", type=int, default=3, help="every n-th kill waits for a write (0: none)")
+    kill.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        dest="overrides",
+        help="a recipes/train.py override for every run, e.g. --set replay_buffer.checkpoint=false (repeatable)",
+    )
     soak = sub.add_parser("soak", help="memory over a long training run")
     soak.add_argument("--frames", type=int, default=100_000)
     soak.add_argument("--utd-ratio", type=float, default=0.1, help="TD3 updates per frame (0.1: 10,000 per 100k)")
@@ -58,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             compare=not args.no_compare,
             kill_window=(lo, hi),
             write_every=args.write_every,
+            overrides=tuple(args.overrides),
             progress=lambda m: print(m, file=sys.stderr),
         )
         result = {**dataclasses.asdict(report), "data_lost": report.data_lost}

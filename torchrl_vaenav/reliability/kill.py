@@ -76,7 +76,7 @@ class KillReport:
         return bool(self.corrupt_checkpoints or self.csv_gaps or self.csv_duplicates or self.problems)
 
 
-def _command(out: Path, total_frames: int, *, resume: bool, seed: int, model: str) -> list[str]:
+def _command(out: Path, total_frames: int, *, resume: bool, seed: int, model: str, overrides=()) -> list[str]:
     return [
         sys.executable,
         str(ROOT / "recipes" / "train.py"),
@@ -90,6 +90,7 @@ def _command(out: Path, total_frames: int, *, resume: bool, seed: int, model: st
         f"checkpoint_every={FRAMES_PER_BATCH}",
         "eval.every_frames=100000",
         "hydra.run.dir=" + str(out / "hydra"),
+        *overrides,
     ]
 
 
@@ -116,6 +117,10 @@ def _kill_during_write(proc: subprocess.Popen, out: Path, timeout: float, patter
             proc.wait()
             return True
         time.sleep(0.0005)
+    if proc.poll() is None:  # no write seen in time: never leave the run going beside the next one
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        raise TimeoutError(f"no {pattern} appeared in {timeout:.0f} s")
     return False
 
 
@@ -180,9 +185,11 @@ def _max_difference(a: dict, b: dict) -> float:
     return worst
 
 
-def _reference(out: Path, frames: int, seed: int, model: str, log: Path, report: KillReport) -> dict | None:
+def _reference(
+    out: Path, frames: int, seed: int, model: str, log: Path, report: KillReport, overrides=()
+) -> dict | None:
     """An uninterrupted run of the same seed to ``frames``: its final checkpoint."""
-    if _launch(_command(out, frames, resume=False, seed=seed, model=model), log).wait() != 0:
+    if _launch(_command(out, frames, resume=False, seed=seed, model=model, overrides=overrides), log).wait() != 0:
         report.problems.append(f"the uninterrupted reference run to {frames} frames failed (see {log})")
         return None
     return load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)
@@ -200,11 +207,13 @@ def run(
     rng_seed: int = 0,
     compare: bool = True,
     compare_after_resumes: bool = True,
+    overrides: tuple[str, ...] = (),
     progress=print,
 ) -> KillReport:
     """Run the trials (see the module docstring). ``write_every``: every n-th kill waits for a checkpoint
     write; the others land at a uniformly random time in ``kill_window`` seconds after launch.
-    ``compare_after_resumes``: also train an uninterrupted run to the full budget and compare."""
+    ``compare_after_resumes``: also train an uninterrupted run to the full budget and compare.
+    ``overrides``: more ``recipes/train.py`` overrides for every run (e.g. ``replay_buffer.checkpoint=false``)."""
     if trials < 1 or total_frames < 2 * FRAMES_PER_BATCH:
         raise ValueError(f"need trials >= 1 and total_frames >= {2 * FRAMES_PER_BATCH}, got {trials}, {total_frames}")
     out = Path(out)
@@ -217,12 +226,18 @@ def run(
     first_copy = None
     for trial in range(trials):
         before = _checkpoint_frames(run_dir / "latest.pt")
-        proc = _launch(_command(run_dir, total_frames, resume=True, seed=seed, model=model), log)
+        proc = _launch(_command(run_dir, total_frames, resume=True, seed=seed, model=model, overrides=overrides), log)
         during = write_every > 0 and trial % write_every == write_every - 1
-        in_dump = during and (trial // write_every) % 2 == 0  # in turn: a buffer dump, a latest.pt write
+        # in turn: a buffer dump, a latest.pt write (only the latter where buffers are not dumped)
+        dumps = "replay_buffer.checkpoint=false" not in overrides
+        in_dump = during and dumps and (trial // write_every) % 2 == 0
         if during:
             pattern = f".{DUMP_PREFIX}*.tmp" if in_dump else ".latest.pt.*.tmp"
-            killed = _kill_during_write(proc, run_dir, timeout=kill_window[1] + 30, pattern=pattern)
+            try:
+                killed = _kill_during_write(proc, run_dir, timeout=kill_window[1] + 30, pattern=pattern)
+            except TimeoutError as err:
+                report.problems.append(f"trial {trial}: {err}; killed it (see {log})")
+                break
         else:
             try:
                 proc.wait(timeout=rng.uniform(*kill_window))
@@ -256,7 +271,7 @@ def run(
                 shutil.copy2(run_dir / "latest.pt", first_copy)
         when = ("during a buffer dump" if in_dump else "during a checkpoint write") if during else "at a random time"
         progress(f"trial {trial}: killed {when}; latest.pt at {frames} frames")
-    final = _launch(_command(run_dir, total_frames, resume=True, seed=seed, model=model), log)
+    final = _launch(_command(run_dir, total_frames, resume=True, seed=seed, model=model, overrides=overrides), log)
     if final.wait() != 0:
         report.problems.append(f"the final resume exited with {final.returncode} (see {log})")
     report.final_frames = _checkpoint_frames(run_dir / "latest.pt") or 0
@@ -267,13 +282,13 @@ def run(
     if compare:
         final = load_checkpoint(run_dir / "latest.pt", kind=CHECKPOINT_KIND)
         if compare_after_resumes:
-            reference = _reference(out / "uninterrupted_full", total_frames, seed, model, log, report)
+            reference = _reference(out / "uninterrupted_full", total_frames, seed, model, log, report, overrides)
             if reference is not None:
                 report.max_weight_difference_after_resumes = _max_difference(final, reference)
                 _compare_updates(final, reference, run_dir, out / "uninterrupted_full", report)
         if first_copy is not None:
             frames = int(first_copy.stem.rsplit("_", 1)[1])
-            reference = _reference(out / "uninterrupted_first", frames, seed, model, log, report)
+            reference = _reference(out / "uninterrupted_first", frames, seed, model, log, report, overrides)
             if reference is not None:
                 report.compared_at_frames = frames
                 report.max_weight_difference = _max_difference(
