@@ -1,6 +1,7 @@
 """Property-based tests: arbitrary actions, layouts, configurations, transform inputs, Pilot inputs and
 checkpoint bytes either work or fail with a ValueError/CheckpointError that names the bad value."""
 
+import dataclasses
 import io
 import pickle
 
@@ -108,6 +109,47 @@ def test_configs(field, value):
         assert f"{group}.{name}" in str(err) or "replay_buffer" in str(err) or "vae.batch_size" in str(err)
         return
     assert getattr(getattr(cfg, group), name) == value  # accepted values are kept, never coerced
+
+
+def _config_fields() -> list[str]:
+    """Every field of TrainConfig, as the dotted path the command line uses (``seed``, ``optim.gamma``)."""
+    paths = []
+    for f in dataclasses.fields(TrainConfig):
+        default = getattr(TrainConfig(), f.name)
+        if dataclasses.is_dataclass(default):
+            paths += [f"{f.name}.{g.name}" for g in dataclasses.fields(default)]
+        else:
+            paths.append(f.name)
+    return paths
+
+
+CONFIG_FIELDS = _config_fields()
+any_values = st.one_of(
+    values,
+    st.lists(st.integers(-2, 12), max_size=4),
+    st.sampled_from(["train", "cpu", "auto", "wandb", "csv", "local", "main", "terminal", "truncate", "gaussian"]),
+)
+
+
+def test_every_config_field_is_covered():
+    assert len(CONFIG_FIELDS) >= 50 and "optim.n_steps" in CONFIG_FIELDS and "seed" in CONFIG_FIELDS
+
+
+@pytest.mark.parametrize("path", CONFIG_FIELDS)
+@settings(max_examples=40, deadline=None)
+@given(value=any_values)
+def test_every_config_field(path, value):
+    """Any value in any field: accepted and kept as it is, or refused by a ValueError that names the field."""
+    cfg = TrainConfig()
+    group, _, name = path.rpartition(".")
+    owner = getattr(cfg, group) if group else cfg
+    setattr(owner, name, value)
+    try:
+        validate(cfg)
+    except ValueError as err:
+        assert path in str(err), f"{path}={value!r}: {err}"
+        return
+    assert getattr(owner, name) == value, f"{path}={value!r} was coerced to {getattr(owner, name)!r}"
 
 
 @pytest.fixture(scope="module")
