@@ -31,3 +31,26 @@ def test_bench_cli_rejects_bad_values():
         [sys.executable, "-m", "torchrl_vaenav.bench", "env", "--steps", "0"], cwd=ROOT, capture_output=True, text=True
     )
     assert out.returncode == 2 and "--steps must be at least 1" in out.stderr
+    figure = subprocess.run(
+        [sys.executable, "-m", "torchrl_vaenav.bench", "env", "--figure", "soak.svg"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert figure.returncode == 2 and "--figure must be a .png path" in figure.stderr
+
+
+def test_env_soak_figure(tmp_path):
+    from PIL import Image
+
+    from torchrl_vaenav.bench.env import soak_figure
+
+    result = {
+        "soak_steps": 1000,
+        "rss_growth_after_warmup_pct": 0.4,
+        "machine": "2 CPU cores",
+        "date": "2026-12-16",
+        "rss_trace_steps_mb": [(0, 800.0), (100, 820.0), (550, 822.0), (1000, 823.3)],
+    }
+    with Image.open(soak_figure(result, tmp_path / "soak.png")) as img:
+        assert img.size == (770, 352)

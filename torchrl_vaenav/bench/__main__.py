@@ -16,6 +16,7 @@ def main(argv: list[str] | None = None) -> None:
     env.add_argument("--steps", type=int, default=3000, help="steps per throughput measurement")
     env.add_argument("--soak-steps", type=int, default=20000, help="steps of the memory run")
     env.add_argument("--workers", type=int, default=2, help="ParallelEnv workers")
+    env.add_argument("--figure", default=None, help="also draw the soak's memory over its steps to this .png")
     vae = sub.add_parser("vae", help="VAE encode and update times")
     vae.add_argument("--repeats", type=int, default=7, help="timed repeats per figure (the median is printed)")
     tr = sub.add_parser("train", help="where the training time goes, for one model")
@@ -52,6 +53,8 @@ def main(argv: list[str] | None = None) -> None:
         for name in ("steps", "soak_steps", "workers"):
             if getattr(args, name) < 1:
                 parser.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
+        if args.figure and not args.figure.endswith(".png"):
+            parser.error(f"--figure must be a .png path, got {args.figure!r}")
         result = run(steps=args.steps, soak_steps=args.soak_steps, workers=args.workers)
     elif args.what == "vae":
         from torchrl_vaenav.bench.vae import run
@@ -93,6 +96,10 @@ def main(argv: list[str] | None = None) -> None:
             parser.error(f"--ticks and --threads must be at least 1, got {args.ticks} and {args.threads}")
         result = run(checkpoint=args.checkpoint, ticks=args.ticks, threads=args.threads)
     result = {"benchmark": args.what, "date": time.strftime("%Y-%m-%d"), "python": platform.python_version(), **result}
+    if args.what == "env" and args.figure:
+        from torchrl_vaenav.bench.env import soak_figure
+
+        soak_figure(result, args.figure)
     print(json.dumps(result, indent=2))
 
 

@@ -121,10 +121,18 @@ def run(*, steps: int = 3000, soak_steps: int = 20000, workers: int = 2) -> dict
     single = env_rate(env, actions, steps)
     rss_before = _rss_mb()
     soak_start = time.perf_counter()
-    half = env_rate(env, actions, soak_steps // 10)
+    warmup = max(1, soak_steps // 10)
+    half = env_rate(env, actions, warmup)
     gc.collect()
     rss_warm = _rss_mb()
-    env_rate(env, actions, soak_steps - soak_steps // 10)
+    trace = [(0, round(rss_before, 1)), (warmup, round(rss_warm, 1))]  # (soak steps, RSS MB)
+    chunk = max(1, (soak_steps - warmup) // 90)  # about 100 samples in all
+    done = warmup
+    while done < soak_steps:
+        n = min(chunk, soak_steps - done)
+        env_rate(env, actions, n)
+        done += n
+        trace.append((done, round(_rss_mb(), 1)))
     gc.collect()
     rss_end = _rss_mb()
     soak_s = time.perf_counter() - soak_start
@@ -154,4 +162,36 @@ def run(*, steps: int = 3000, soak_steps: int = 20000, workers: int = 2) -> dict
         "rss_mb_after_soak": round(rss_end, 1),
         "rss_growth_after_warmup_pct": round(100 * (rss_end - rss_warm) / rss_warm, 2),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "rss_trace_steps_mb": trace,
     }
+
+
+def soak_figure(result: dict, path) -> object:
+    """The env soak's resident memory over its steps (``rss_trace_steps_mb`` of :func:`run`), with the warm-up
+    marked and the growth after it in the title."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from torchrl_vaenav.checkpoint import atomic_write
+
+    steps, mb = zip(*result["rss_trace_steps_mb"], strict=True)
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    ax.plot(steps, mb, marker=".", ms=3)
+    ax.axvline(result["soak_steps"] // 10, color="0.6", ls="--", lw=1, label="end of the warm-up (a tenth)")
+    ax.set_xlabel("env steps of the soak (one CorridorEnv, replayed flights)")
+    ax.set_ylabel("resident memory (MB)")
+    ax.set_ylim(0, max(mb) * 1.15)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(
+        f"{result['soak_steps']:,} env steps: {result['rss_growth_after_warmup_pct']:+.2f}% RSS after the warm-up "
+        f"({result['machine']}, {result.get('date', '')})",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    try:
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110))
+    finally:
+        plt.close(fig)
