@@ -20,6 +20,7 @@ nav:
   - Evaluation: evaluation.md
   - Results: results.md
   - Whole-corridor screens: screens.md
+  - Whole-corridor recipes, default budget: confirm.md
   - Benchmarks: benchmarks.md
   - Scaling out: scaling.md
   - Flying it (export, Pilot): deploy.md

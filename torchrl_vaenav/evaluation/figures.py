@@ -284,7 +284,7 @@ def flight_ends_figure(
     slots = sorted(sorted(counts, key=lambda s: -counts[s])[:max_panels])
     names = list(ended)
     fig, axes = plt.subplots(
-        len(names), len(slots), figsize=(2.6 * len(slots) + 0.6, 2.7 * len(names) + 0.9), squeeze=False
+        len(names), len(slots), figsize=(2.6 * len(slots) + 0.6, 3.0 * len(names) + 0.9), squeeze=False
     )
     for row, name in enumerate(names):
         for col, slot in enumerate(slots):
