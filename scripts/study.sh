@@ -39,6 +39,8 @@ for run in $RUNS; do
         python recipes/train.py model="$model" seed="$seed" output_dir="$dir" resume=true progress=false $EXTRA \
             || { echo "!! $dir did not finish"; continue; }
     fi
+    # a finished run's replay buffer dump (up to a few GB) serves only to extend it: the study does not keep it
+    [[ -f "$dir/result.json" ]] && rm -rf "$dir"/replay_buffer-*
     [[ ${STUDY_EVAL:-1} == 1 ]] || continue
     for layout in train rearranged; do
         if [[ ! -f "$dir/eval/$layout.csv" ]]; then
