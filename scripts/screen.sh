@@ -7,7 +7,7 @@
 #
 # Runs land in runs/screens/stm_s10k[_<lever>]__<seed>; `python recipes/report.py --collect runs/screens
 # --study results/screens --out docs/screens.md --img docs/img/screens` reports them.
-# SCREENS picks levers (default: all, in the order below). The frozen-VAE levers use the committed
+# SCREENS picks levers (default: all but bestshuf, in the order below). The frozen-VAE levers use the committed
 # results/vae_spread/vae.pt (python recipes/fit_vae.py --poses spread --out results/vae_spread remakes it) and wait
 # for it if it is being remade.
 set -euo pipefail
@@ -25,6 +25,8 @@ declare -A LEVER=(
     [decay]="collector.exploration_final_scale=0.05"
     [paper]="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
     [best]="env.start_spread=0.5 env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
+    # best on a fresh obstacle order at every reset, appearance fixed (env.layout=shuffled): for the rearranged corridor
+    [bestshuf]="env.start_spread=0.5 env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3 env.layout=shuffled"
 )
 for lever in ${SCREENS:-base spread best paper frozen trunc nstep decay}; do
     if [[ ${LEVER[$lever]} == *"$VAE"* ]]; then
@@ -32,6 +34,6 @@ for lever in ${SCREENS:-base spread best paper frozen trunc nstep decay}; do
     fi
     tag=s10k${lever:+_$lever}
     [[ $lever == base ]] && tag=s10k
-    STUDY_DIR=runs/screens STUDY_RUNS="stm:$seed" STUDY_TAG=$tag STUDY_EXTRA="$BUDGET ${LEVER[$lever]}" STUDY_BEST_LAYOUTS="train" \
+    STUDY_DIR=runs/screens STUDY_RUNS="stm:$seed" STUDY_TAG=$tag STUDY_EXTRA="$BUDGET ${LEVER[$lever]}" STUDY_BEST_LAYOUTS="train rearranged" \
         bash scripts/study.sh
 done

@@ -295,8 +295,16 @@ def test_resume_falls_back_to_the_previous_checkpoint(tmp_path):
     (out / "latest.pt").write_bytes(bytes(data))
     with pytest.warns(UserWarning, match="resuming from .*previous.pt instead"):
         trainer = Trainer(dataclasses.replace(cfg, resume=True))
-    trainer.close()
-    assert trainer.counters.frames > 0
+    try:
+        assert trainer.counters.frames > 0
+        good = (out / "previous.pt").read_bytes()
+        trainer.save()  # the broken latest.pt is replaced, and never kept as previous.pt
+        assert (out / "previous.pt").read_bytes() == good
+        assert load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)["counters"]["frames"] == trainer.counters.frames
+        trainer.save()  # from here on, saves rotate as before
+        assert (out / "previous.pt").read_bytes() != good
+    finally:
+        trainer.close()
 
 
 def test_concurrent_vae_updates_repeat_exactly(tmp_path):

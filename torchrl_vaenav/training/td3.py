@@ -278,6 +278,9 @@ class Trainer:
         self._buffer_dump: str | None = None  # the buffer dump that latest.pt names
         self._buffer_version = 0  # counts writes into the buffer: an unchanged buffer is not dumped twice
         self._last_dump: tuple[tuple[int, int], dict] | None = None
+        # resumed from previous.pt because latest.pt failed its checks: the next save must not keep that
+        # broken latest.pt as previous.pt (it would replace the one good checkpoint on disk)
+        self._latest_is_broken = False
         # resume=true continues latest.pt; without one (killed before its first checkpoint) the run starts
         # from scratch and drops the partial logs of the attempt before
         resume_step = None
@@ -352,8 +355,10 @@ class Trainer:
             previous = self.out / "previous.pt"
             if not previous.is_file():
                 raise
+            data = load_checkpoint(previous, kind=CHECKPOINT_KIND)
             warnings.warn(f"{err}; resuming from {previous} instead", stacklevel=3)
-            return load_checkpoint(previous, kind=CHECKPOINT_KIND)
+            self._latest_is_broken = True
+            return data
 
     def _restore_buffer(self, record) -> None:
         """Fill the buffer from the dump that the checkpoint's ``record`` names; where there is none, or it
@@ -415,10 +420,12 @@ class Trainer:
                 return save_checkpoint(path, payload, kind=CHECKPOINT_KIND)
             record = self._dump_buffer() if self.cfg.replay_buffer.checkpoint else None
             payload["replay_buffer"] = record
-            if path.is_file():
+            if path.is_file() and not self._latest_is_broken:
                 _keep_previous(path, self.out / "previous.pt")
-            previous_dump = self._buffer_dump  # the dump of the checkpoint that previous.pt now is
+            # the dump of the checkpoint that previous.pt now is (after a fall-back: the one it was resumed from)
+            previous_dump = self._buffer_dump
             save_checkpoint(path, payload, kind=CHECKPOINT_KIND)
+            self._latest_is_broken = False
             self._buffer_dump = None if record is None else record["dump"]
             rb.remove_dumps(self.out, keep={self._buffer_dump, previous_dump} - {None})
             return path
