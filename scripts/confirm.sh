@@ -9,19 +9,22 @@
 #   paper  the paper's protocol: start line, fixed train corridor, Table 3 reward; with the finish as a
 #          truncation, a frozen VAE fitted on poses over the corridor, and 3-step targets
 #   best   paper plus spread starts (env.start_spread=0.5), a departure from the paper's single start point
+#   shuffled  best on a new obstacle order at every reset, appearance fixed (env.layout=shuffled): for the
+#          rearranged corridor (test flights: the train and rearranged corridors, as for the others)
 # Runs land in runs/confirm/stm_<recipe>__<seed>, each flown 100 times on the train and rearranged corridors
 # (latest.pt into eval/, best.pt into eval_best/); `python recipes/report.py --collect runs/confirm --study
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipe=${1:?usage: scripts/confirm.sh paper|best SEED}
-seed=${2:?usage: scripts/confirm.sh paper|best SEED}
+recipe=${1:?usage: scripts/confirm.sh paper|best|shuffled SEED}
+seed=${2:?usage: scripts/confirm.sh paper|best|shuffled SEED}
 VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
 PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 case $recipe in
     paper) LEVERS=$PAPER ;;
     best) LEVERS="$PAPER env.start_spread=0.5" ;;
-    *) echo "scripts/confirm.sh: recipe must be paper or best, got '$recipe'" >&2; exit 2 ;;
+    shuffled) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled" ;;
+    *) echo "scripts/confirm.sh: recipe must be paper, best or shuffled, got '$recipe'" >&2; exit 2 ;;
 esac
 STUDY_DIR=runs/confirm STUDY_RUNS="stm:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \
     STUDY_EXTRA="eval.final_flights=0 logger.backend=csv $LEVERS" bash scripts/study.sh
