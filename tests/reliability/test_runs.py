@@ -5,7 +5,7 @@ from smoke import smoke
 
 from torchrl_vaenav.agent_io import load_agent
 from torchrl_vaenav.evaluation import fly_policy, fly_reference
-from torchrl_vaenav.reliability.kill import KillReport, _compare_updates
+from torchrl_vaenav.reliability.kill import FULL_OVERRIDES, KillReport, _command, _compare_updates, _write_target
 from torchrl_vaenav.reliability.kill import run as kill_trials
 from torchrl_vaenav.reliability.parallel import killed_worker
 from torchrl_vaenav.reliability.soak import run as soak
@@ -35,6 +35,19 @@ def test_kill_trials_short(tmp_path):
     assert report.trials >= 1
     if report.compared_at_frames is not None:  # a checkpoint written before any resume is reproducible
         assert report.max_weight_difference == 0.0
+
+
+def test_full_kill_trials_run_the_defaults_with_wandb_and_evaluation(tmp_path):
+    """--full: TrainConfig's sizes (no smoke preset), the wandb logger offline and the periodic evaluation on,
+    and the kills that wait for a write take in the best.pt writes that the evaluations cause."""
+    full = _command(tmp_path, 8000, resume=True, seed=0, model="stm", full=True)
+    smoke = _command(tmp_path, 8000, resume=True, seed=0, model="stm")
+    assert "preset=smoke" in smoke and "preset=smoke" not in full
+    assert set(FULL_OVERRIDES) <= set(full) and "logger.backend=wandb" in full and "logger.mode=offline" in full
+    assert not any(a.startswith("eval.every_frames=100000") for a in full)
+    assert [_write_target(n, full=True) for n in range(4)] == ["dump", "latest", "best", "dump"]
+    assert [_write_target(n) for n in range(3)] == ["dump", "latest", "dump"]
+    assert [_write_target(n, ("replay_buffer.checkpoint=false",)) for n in range(2)] == ["latest", "latest"]
 
 
 def _run_dir(path, loss_steps):

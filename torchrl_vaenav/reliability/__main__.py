@@ -38,6 +38,18 @@ def main(argv: list[str] | None = None) -> int:
         dest="overrides",
         help="a recipes/train.py override for every run, e.g. --set replay_buffer.checkpoint=false (repeatable)",
     )
+    kill.add_argument(
+        "--write-timeout",
+        type=float,
+        default=600.0,
+        help="seconds a kill waits for its write (the next checkpoint, or best.pt) before it gives up",
+    )
+    kill.add_argument(
+        "--full",
+        action="store_true",
+        help="TrainConfig's defaults instead of the smoke preset, the wandb logger (offline) and the periodic "
+        "evaluation on: write kills also land in best.pt writes",
+    )
     soak = sub.add_parser("soak", help="memory over a long training run")
     soak.add_argument("--frames", type=int, default=100_000)
     soak.add_argument("--utd-ratio", type=float, default=0.1, help="TD3 updates per frame (0.1: 10,000 per 100k)")
@@ -56,6 +68,8 @@ def main(argv: list[str] | None = None) -> int:
         lo, hi = args.kill_window
         if not 0 < lo <= hi:
             parser.error(f"--kill-window needs 0 < LO <= HI, got {lo} {hi}")
+        if args.write_timeout <= 0:
+            parser.error(f"--write-timeout must be positive, got {args.write_timeout}")
         if args.write_every < 0:
             parser.error(f"--write-every must be at least 0, got {args.write_every}")
         report = run(
@@ -67,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
             kill_window=(lo, hi),
             write_every=args.write_every,
             overrides=tuple(args.overrides),
+            full=args.full,
+            write_timeout=args.write_timeout,
             progress=lambda m: print(m, file=sys.stderr),
         )
         result = {**dataclasses.asdict(report), "data_lost": report.data_lost}

@@ -49,6 +49,8 @@ class KillReport:
     trials: int = 0
     kills_during_write: int = 0
     kills_during_buffer_dump: int = 0  # of kills_during_write
+    kills_during_best_write: int = 0  # of kills_during_write (full: best.pt, written after an evaluation improves)
+    best_writes_missed: int = 0  # full: kills that waited for a best.pt write that did not come (killed then)
     kills_before_first_checkpoint: int = 0
     corrupt_checkpoints: int = 0
     resumed_from: list[int] = field(default_factory=list)
@@ -76,19 +78,39 @@ class KillReport:
         return bool(self.corrupt_checkpoints or self.csv_gaps or self.csv_duplicates or self.problems)
 
 
-def _command(out: Path, total_frames: int, *, resume: bool, seed: int, model: str, overrides=()) -> list[str]:
+# --full: TrainConfig's defaults (no smoke preset) with the default logger (wandb, offline) and the periodic
+# evaluation on, so kills also land inside best.pt writes; one last evaluation of 0 flights keeps trials short
+FULL_EVAL_EVERY = 1000
+FULL_CHECKPOINT_EVERY = 500
+FULL_OVERRIDES = (
+    "logger.backend=wandb",
+    "logger.mode=offline",
+    f"eval.every_frames={FULL_EVAL_EVERY}",
+    "eval.flights=3",
+    "eval.final_flights=0",
+    f"checkpoint_every={FULL_CHECKPOINT_EVERY}",
+    "progress=false",
+)
+
+
+def _command(
+    out: Path, total_frames: int, *, resume: bool, seed: int, model: str, overrides=(), full: bool = False
+) -> list[str]:
+    size = (
+        list(FULL_OVERRIDES)
+        if full
+        else ["preset=smoke", f"checkpoint_every={FRAMES_PER_BATCH}", "eval.every_frames=100000"]
+    )
     return [
         sys.executable,
         str(ROOT / "recipes" / "train.py"),
-        "preset=smoke",
+        *size,
         f"model={model}",
         f"seed={seed}",
         f"output_dir={out}",
         f"resume={'true' if resume else 'false'}",
         f"collector.total_frames={total_frames}",
         f"collector.frames_per_batch={FRAMES_PER_BATCH}",
-        f"checkpoint_every={FRAMES_PER_BATCH}",
-        "eval.every_frames=100000",
         "hydra.run.dir=" + str(out / "hydra"),
         *overrides,
     ]
@@ -105,6 +127,14 @@ def _checkpoint_frames(path: Path) -> int | None:
     if not path.is_file():
         return None
     return int(load_checkpoint(path, kind=CHECKPOINT_KIND)["counters"]["frames"])
+
+
+def _write_target(n: int, overrides=(), full: bool = False) -> str:
+    """What the ``n``-th kill that waits for a write waits for, in turn: a buffer dump (unless
+    ``replay_buffer.checkpoint=false``), a ``latest.pt`` write, and with ``full`` a ``best.pt`` write."""
+    targets = (["dump"] if "replay_buffer.checkpoint=false" not in overrides else []) + ["latest"]
+    targets += ["best"] if full else []
+    return targets[n % len(targets)]
 
 
 def _kill_during_write(proc: subprocess.Popen, out: Path, timeout: float, pattern: str = ".latest.pt.*.tmp") -> bool:
@@ -186,10 +216,11 @@ def _max_difference(a: dict, b: dict) -> float:
 
 
 def _reference(
-    out: Path, frames: int, seed: int, model: str, log: Path, report: KillReport, overrides=()
+    out: Path, frames: int, seed: int, model: str, log: Path, report: KillReport, overrides=(), full: bool = False
 ) -> dict | None:
     """An uninterrupted run of the same seed to ``frames``: its final checkpoint."""
-    if _launch(_command(out, frames, resume=False, seed=seed, model=model, overrides=overrides), log).wait() != 0:
+    cmd = _command(out, frames, resume=False, seed=seed, model=model, overrides=overrides, full=full)
+    if _launch(cmd, log).wait() != 0:
         report.problems.append(f"the uninterrupted reference run to {frames} frames failed (see {log})")
         return None
     return load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)
@@ -208,12 +239,19 @@ def run(
     compare: bool = True,
     compare_after_resumes: bool = True,
     overrides: tuple[str, ...] = (),
+    full: bool = False,
+    write_timeout: float = 600.0,
     progress=print,
 ) -> KillReport:
     """Run the trials (see the module docstring). ``write_every``: every n-th kill waits for a checkpoint
     write; the others land at a uniformly random time in ``kill_window`` seconds after launch.
     ``compare_after_resumes``: also train an uninterrupted run to the full budget and compare.
-    ``overrides``: more ``recipes/train.py`` overrides for every run (e.g. ``replay_buffer.checkpoint=false``)."""
+    ``overrides``: more ``recipes/train.py`` overrides for every run (e.g. ``replay_buffer.checkpoint=false``).
+    ``full``: the run at TrainConfig's defaults instead of the smoke preset, with the wandb logger (offline) and
+    the periodic evaluation on (:data:`FULL_OVERRIDES`); kills that wait for a write then land, in turn, inside
+    a buffer dump, a ``latest.pt`` write and a ``best.pt`` write. ``write_timeout``: how long a kill waits for
+    its write (s) before it is recorded as a problem (a buffer dump, ``latest.pt``) or as missed (``best.pt``,
+    written only when an evaluation improves), and the run is killed anyway."""
     if trials < 1 or total_frames < 2 * FRAMES_PER_BATCH:
         raise ValueError(f"need trials >= 1 and total_frames >= {2 * FRAMES_PER_BATCH}, got {trials}, {total_frames}")
     out = Path(out)
@@ -226,18 +264,22 @@ def run(
     first_copy = None
     for trial in range(trials):
         before = _checkpoint_frames(run_dir / "latest.pt")
-        proc = _launch(_command(run_dir, total_frames, resume=True, seed=seed, model=model, overrides=overrides), log)
+        cmd = _command(run_dir, total_frames, resume=True, seed=seed, model=model, overrides=overrides, full=full)
+        proc = _launch(cmd, log)
         during = write_every > 0 and trial % write_every == write_every - 1
-        # in turn: a buffer dump, a latest.pt write (only the latter where buffers are not dumped)
-        dumps = "replay_buffer.checkpoint=false" not in overrides
-        in_dump = during and dumps and (trial // write_every) % 2 == 0
+        target = _write_target(trial // max(write_every, 1), overrides, full) if during else None
+        in_dump, in_best = target == "dump", target == "best"
         if during:
-            pattern = f".{DUMP_PREFIX}*.tmp" if in_dump else ".latest.pt.*.tmp"
+            pattern = {"dump": f".{DUMP_PREFIX}*.tmp", "latest": ".latest.pt.*.tmp", "best": ".best.pt.*.tmp"}[target]
             try:
-                killed = _kill_during_write(proc, run_dir, timeout=kill_window[1] + 30, pattern=pattern)
+                killed = _kill_during_write(proc, run_dir, timeout=write_timeout, pattern=pattern)
             except TimeoutError as err:
-                report.problems.append(f"trial {trial}: {err}; killed it (see {log})")
-                break
+                if not in_best:
+                    report.problems.append(f"trial {trial}: {err}; killed it (see {log})")
+                    break
+                # best.pt is written only when an evaluation improves on the best one: none may come in time
+                report.best_writes_missed += 1
+                in_best, killed = False, True
         else:
             try:
                 proc.wait(timeout=rng.uniform(*kill_window))
@@ -254,6 +296,7 @@ def run(
         report.trials += 1
         report.kills_during_write += during
         report.kills_during_buffer_dump += in_dump
+        report.kills_during_best_write += in_best
         try:
             frames = _checkpoint_frames(run_dir / "latest.pt")
         except CheckpointError as err:
@@ -269,9 +312,12 @@ def run(
             if first_copy is None and frames > 0:
                 first_copy = out / f"first_kill_{frames}.pt"
                 shutil.copy2(run_dir / "latest.pt", first_copy)
-        when = ("during a buffer dump" if in_dump else "during a checkpoint write") if during else "at a random time"
+        when = {"dump": "during a buffer dump", "latest": "during a latest.pt write", "best": "during a best.pt write"}
+        when = when[target] if target and (target != "best" or in_best) else "at a random time"
         progress(f"trial {trial}: killed {when}; latest.pt at {frames} frames")
-    final = _launch(_command(run_dir, total_frames, resume=True, seed=seed, model=model, overrides=overrides), log)
+    final = _launch(
+        _command(run_dir, total_frames, resume=True, seed=seed, model=model, overrides=overrides, full=full), log
+    )
     if final.wait() != 0:
         report.problems.append(f"the final resume exited with {final.returncode} (see {log})")
     report.final_frames = _checkpoint_frames(run_dir / "latest.pt") or 0
@@ -282,13 +328,13 @@ def run(
     if compare:
         final = load_checkpoint(run_dir / "latest.pt", kind=CHECKPOINT_KIND)
         if compare_after_resumes:
-            reference = _reference(out / "uninterrupted_full", total_frames, seed, model, log, report, overrides)
+            reference = _reference(out / "uninterrupted_full", total_frames, seed, model, log, report, overrides, full)
             if reference is not None:
                 report.max_weight_difference_after_resumes = _max_difference(final, reference)
                 _compare_updates(final, reference, run_dir, out / "uninterrupted_full", report)
         if first_copy is not None:
             frames = int(first_copy.stem.rsplit("_", 1)[1])
-            reference = _reference(out / "uninterrupted_first", frames, seed, model, log, report, overrides)
+            reference = _reference(out / "uninterrupted_first", frames, seed, model, log, report, overrides, full)
             if reference is not None:
                 report.compared_at_frames = frames
                 report.max_weight_difference = _max_difference(
