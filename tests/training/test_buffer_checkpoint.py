@@ -231,9 +231,12 @@ def test_dumps_follow_latest_and_previous(tmp_path):
             assert _dumps(out) == sorted(set(seen[-2:])), frames
             if len(seen) > 1:
                 assert named("previous.pt") == seen[-2]
-        # a save with nothing new in the buffer (the final save after a scheduled one) reuses its dump
+        # a save with nothing new in the buffer (the final save after a scheduled one) reuses its dump, and
+        # previous.pt stays the checkpoint before (not a copy of latest.pt at the same frames)
+        previous = (out / "previous.pt").read_bytes()
         trainer.save()
-        assert named("latest.pt") == named("previous.pt") == seen[-1] and _dumps(out) == [seen[-1]]
+        assert named("latest.pt") == seen[-1] and named("previous.pt") == seen[-2]
+        assert (out / "previous.pt").read_bytes() == previous and _dumps(out) == sorted(seen[-2:])
     finally:
         trainer.close()
 

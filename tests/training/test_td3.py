@@ -301,6 +301,7 @@ def test_resume_falls_back_to_the_previous_checkpoint(tmp_path):
         trainer.save()  # the broken latest.pt is replaced, and never kept as previous.pt
         assert (out / "previous.pt").read_bytes() == good
         assert load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)["counters"]["frames"] == trainer.counters.frames
+        trainer.counters.frames += 100
         trainer.save()  # from here on, saves rotate as before
         assert (out / "previous.pt").read_bytes() != good
     finally:

@@ -281,6 +281,10 @@ class Trainer:
         # resumed from previous.pt because latest.pt failed its checks: the next save must not keep that
         # broken latest.pt as previous.pt (it would replace the one good checkpoint on disk)
         self._latest_is_broken = False
+        # frames of the latest.pt on disk, as this process knows it: a save at the same count (the final save right
+        # after a scheduled one) replaces latest.pt and leaves previous.pt (and the dump it names) as it is
+        self._latest_frames: int | None = None
+        self._previous_dump: str | None = None  # the buffer dump that previous.pt names, where this process knows it
         # resume=true continues latest.pt; without one (killed before its first checkpoint) the run starts
         # from scratch and drops the partial logs of the attempt before
         resume_step = None
@@ -350,7 +354,9 @@ class Trainer:
     def _latest_or_previous(self) -> dict:
         """``latest.pt``, or ``previous.pt`` (with a warning) when ``latest.pt`` fails its checks."""
         try:
-            return load_checkpoint(self.out / "latest.pt", kind=CHECKPOINT_KIND)
+            data = load_checkpoint(self.out / "latest.pt", kind=CHECKPOINT_KIND)
+            self._latest_frames = int(data["counters"]["frames"])
+            return data
         except CheckpointError as err:
             previous = self.out / "previous.pt"
             if not previous.is_file():
@@ -402,7 +408,8 @@ class Trainer:
         return record
 
     def save(self, name: str = "latest.pt") -> Path:
-        """Write a checkpoint atomically; the one it replaces stays beside it as ``previous.pt``.
+        """Write a checkpoint atomically; the one it replaces stays beside it as ``previous.pt`` (unless it holds
+        the same frame count, as at the final save right after a scheduled one: then ``previous.pt`` stays).
 
         ``latest.pt`` is written after a dump of the replay buffer (``replay_buffer.checkpoint``), which it
         names: the dump is complete before the checkpoint that names it exists, and the dump ``previous.pt``
@@ -420,14 +427,20 @@ class Trainer:
                 return save_checkpoint(path, payload, kind=CHECKPOINT_KIND)
             record = self._dump_buffer() if self.cfg.replay_buffer.checkpoint else None
             payload["replay_buffer"] = record
-            if path.is_file() and not self._latest_is_broken:
+            rotated = False
+            if self._latest_is_broken:
+                # resumed from previous.pt: it stays, and names the dump the run was resumed with
+                self._previous_dump, rotated = self._buffer_dump, True
+            elif path.is_file() and self._latest_frames != self.counters.frames:
                 _keep_previous(path, self.out / "previous.pt")
-            # the dump of the checkpoint that previous.pt now is (after a fall-back: the one it was resumed from)
-            previous_dump = self._buffer_dump
+                self._previous_dump, rotated = self._buffer_dump, True  # the dump previous.pt now names
             save_checkpoint(path, payload, kind=CHECKPOINT_KIND)
             self._latest_is_broken = False
+            self._latest_frames = self.counters.frames
             self._buffer_dump = None if record is None else record["dump"]
-            rb.remove_dumps(self.out, keep={self._buffer_dump, previous_dump} - {None})
+            if rotated or self._previous_dump is not None or not (self.out / "previous.pt").is_file():
+                # (a previous.pt this process did not write names a dump it does not know: leave the dumps)
+                rb.remove_dumps(self.out, keep={self._buffer_dump, self._previous_dump} - {None})
             return path
 
     # ------------------------------------------------------------------------------------ updates
