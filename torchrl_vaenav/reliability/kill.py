@@ -79,7 +79,8 @@ class KillReport:
 
 
 # --full: TrainConfig's defaults (no smoke preset) with the default logger (wandb, offline) and the periodic
-# evaluation on, so kills also land inside best.pt writes; one last evaluation of 0 flights keeps trials short
+# evaluation on, so kills also land inside best.pt writes; no final evaluation (eval.final_flights=0), which would
+# add 100 flights to the last resume and to each reference run
 FULL_EVAL_EVERY = 1000
 FULL_CHECKPOINT_EVERY = 500
 FULL_OVERRIDES = (
@@ -127,6 +128,14 @@ def _checkpoint_frames(path: Path) -> int | None:
     if not path.is_file():
         return None
     return int(load_checkpoint(path, kind=CHECKPOINT_KIND)["counters"]["frames"])
+
+
+# what a kill that waits for a write waits for: the temporary file or folder's pattern, and its name
+WRITES = {
+    "dump": (f".{DUMP_PREFIX}*.tmp", "during a buffer dump"),
+    "latest": (".latest.pt.*.tmp", "during a latest.pt write"),
+    "best": (".best.pt.*.tmp", "during a best.pt write"),
+}
 
 
 def _write_target(n: int, overrides=(), full: bool = False) -> str:
@@ -268,18 +277,17 @@ def run(
         proc = _launch(cmd, log)
         during = write_every > 0 and trial % write_every == write_every - 1
         target = _write_target(trial // max(write_every, 1), overrides, full) if during else None
-        in_dump, in_best = target == "dump", target == "best"
-        if during:
-            pattern = {"dump": f".{DUMP_PREFIX}*.tmp", "latest": ".latest.pt.*.tmp", "best": ".best.pt.*.tmp"}[target]
+        if target:
+            pattern = WRITES[target][0]
             try:
                 killed = _kill_during_write(proc, run_dir, timeout=write_timeout, pattern=pattern)
             except TimeoutError as err:
-                if not in_best:
+                if target != "best":
                     report.problems.append(f"trial {trial}: {err}; killed it (see {log})")
                     break
                 # best.pt is written only when an evaluation improves on the best one: none may come in time
                 report.best_writes_missed += 1
-                in_best, killed = False, True
+                target, killed = None, True
         else:
             try:
                 proc.wait(timeout=rng.uniform(*kill_window))
@@ -294,9 +302,9 @@ def run(
             progress(f"trial {trial}: the run finished before the kill")
             break
         report.trials += 1
-        report.kills_during_write += during
-        report.kills_during_buffer_dump += in_dump
-        report.kills_during_best_write += in_best
+        report.kills_during_write += target is not None
+        report.kills_during_buffer_dump += target == "dump"
+        report.kills_during_best_write += target == "best"
         try:
             frames = _checkpoint_frames(run_dir / "latest.pt")
         except CheckpointError as err:
@@ -312,8 +320,7 @@ def run(
             if first_copy is None and frames > 0:
                 first_copy = out / f"first_kill_{frames}.pt"
                 shutil.copy2(run_dir / "latest.pt", first_copy)
-        when = {"dump": "during a buffer dump", "latest": "during a latest.pt write", "best": "during a best.pt write"}
-        when = when[target] if target and (target != "best" or in_best) else "at a random time"
+        when = WRITES[target][1] if target else "at a random time"
         progress(f"trial {trial}: killed {when}; latest.pt at {frames} frames")
     final = _launch(
         _command(run_dir, total_frames, resume=True, seed=seed, model=model, overrides=overrides, full=full), log

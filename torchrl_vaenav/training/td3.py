@@ -278,11 +278,10 @@ class Trainer:
         self._buffer_dump: str | None = None  # the buffer dump that latest.pt names
         self._buffer_version = 0  # counts writes into the buffer: an unchanged buffer is not dumped twice
         self._last_dump: tuple[tuple[int, int], dict] | None = None
-        # resumed from previous.pt because latest.pt failed its checks: the next save must not keep that
-        # broken latest.pt as previous.pt (it would replace the one good checkpoint on disk)
-        self._latest_is_broken = False
-        # frames of the latest.pt on disk, as this process knows it: a save at the same count (the final save right
-        # after a scheduled one) replaces latest.pt and leaves previous.pt (and the dump it names) as it is
+        # frames of the good latest.pt on disk (None: none, or a broken one that the resume fell back from). A save
+        # keeps the latest.pt it replaces as previous.pt only when it is good and at another frame count: not a
+        # broken one (it would replace the one good checkpoint), nor one of the same frames (the final save
+        # right after a scheduled one)
         self._latest_frames: int | None = None
         self._previous_dump: str | None = None  # the buffer dump that previous.pt names, where this process knows it
         # resume=true continues latest.pt; without one (killed before its first checkpoint) the run starts
@@ -294,6 +293,8 @@ class Trainer:
                 self.load_state_dict(data)
                 self._anneal(self.counters.frames)  # the noise's scale is a function of the frames done
                 self._restore_buffer(data.get("replay_buffer"))
+                if self._latest_frames is None:  # resumed from previous.pt: it names the restored dump
+                    self._previous_dump = self._buffer_dump
             resume_step = self.counters.frames
         self.logger = RunLogger(self.out, cfg, resume_step=resume_step)
 
@@ -363,7 +364,6 @@ class Trainer:
                 raise
             data = load_checkpoint(previous, kind=CHECKPOINT_KIND)
             warnings.warn(f"{err}; resuming from {previous} instead", stacklevel=3)
-            self._latest_is_broken = True
             return data
 
     def _restore_buffer(self, record) -> None:
@@ -427,15 +427,11 @@ class Trainer:
                 return save_checkpoint(path, payload, kind=CHECKPOINT_KIND)
             record = self._dump_buffer() if self.cfg.replay_buffer.checkpoint else None
             payload["replay_buffer"] = record
-            rotated = False
-            if self._latest_is_broken:
-                # resumed from previous.pt: it stays, and names the dump the run was resumed with
-                self._previous_dump, rotated = self._buffer_dump, True
-            elif path.is_file() and self._latest_frames != self.counters.frames:
+            rotated = path.is_file() and self._latest_frames not in (None, self.counters.frames)
+            if rotated:
                 _keep_previous(path, self.out / "previous.pt")
-                self._previous_dump, rotated = self._buffer_dump, True  # the dump previous.pt now names
+                self._previous_dump = self._buffer_dump  # the dump previous.pt now names
             save_checkpoint(path, payload, kind=CHECKPOINT_KIND)
-            self._latest_is_broken = False
             self._latest_frames = self.counters.frames
             self._buffer_dump = None if record is None else record["dump"]
             if rotated or self._previous_dump is not None or not (self.out / "previous.pt").is_file():
