@@ -25,6 +25,7 @@ def main(argv: list[str] | None = None) -> None:
     tr.add_argument("--init", type=int, default=500, help="random initial frames (no updates)")
     tr.add_argument("--utd-ratio", type=float, default=1.0, help="TD3 updates per frame")
     tr.add_argument("--workers", type=int, default=1, help="collector.num_workers")
+    tr.add_argument("--batch-size", type=int, default=None, help="TD3 batch (default: replay_buffer.batch_size)")
     tr.add_argument("--encode", default="main", choices=["main", "worker"], help="collector.encode")
     tr.add_argument(
         "--ref",
@@ -65,8 +66,14 @@ def main(argv: list[str] | None = None) -> None:
     elif args.what == "train":
         from torchrl_vaenav.bench.train import run
 
-        if args.frames < 1 or args.init < 128 or args.utd_ratio <= 0 or args.workers < 1:
-            parser.error("--frames must be >= 1, --init >= 128 (one TD3 batch), --utd-ratio > 0, --workers >= 1")
+        from torchrl_vaenav.config import TrainConfig
+
+        batch = args.batch_size or TrainConfig().replay_buffer.batch_size
+        if args.frames < 1 or args.init < batch or args.utd_ratio <= 0 or args.workers < 1 or batch < 1:
+            parser.error(
+                f"--frames must be >= 1, --init >= the TD3 batch ({batch}), --utd-ratio > 0, --workers >= 1, "
+                f"--batch-size >= 1; got {args.frames}, {args.init}, {args.utd_ratio}, {args.workers}, {batch}"
+            )
         options = dict(
             model=args.model,
             frames=args.frames,
@@ -74,6 +81,7 @@ def main(argv: list[str] | None = None) -> None:
             utd_ratio=args.utd_ratio,
             workers=args.workers,
             encode=args.encode,
+            batch_size=batch,
         )
         if args.ref:
             from torchrl_vaenav.bench.train import compare

@@ -45,7 +45,16 @@ def _collection_split(cfg: TrainConfig, vae, steps: int = 200) -> dict:
     }
 
 
-def run(*, model: str, frames: int, init: int, utd_ratio: float, workers: int = 1, encode: str = "main") -> dict:
+def run(
+    *,
+    model: str,
+    frames: int,
+    init: int,
+    utd_ratio: float,
+    workers: int = 1,
+    encode: str = "main",
+    batch_size: int | None = None,
+) -> dict:
     with tempfile.TemporaryDirectory() as out:
         cfg = TrainConfig()
         cfg.model.name = model
@@ -53,6 +62,8 @@ def run(*, model: str, frames: int, init: int, utd_ratio: float, workers: int = 
         cfg.collector.init_random_frames = init
         cfg.collector.total_frames = init + frames
         cfg.optim.utd_ratio = utd_ratio
+        if batch_size is not None:
+            cfg.replay_buffer.batch_size = batch_size
         cfg.collector.num_workers, cfg.collector.encode = workers, encode
         cfg.collector.frames_per_batch = 200 * workers if 200 % workers else 200
         cfg.vae.warmup_updates = 0
@@ -74,6 +85,7 @@ def run(*, model: str, frames: int, init: int, utd_ratio: float, workers: int = 
         "td3_updates": c.td3_updates,
         "vae_updates": c.vae_updates,
         "utd_ratio": utd_ratio,
+        "batch_size": cfg.replay_buffer.batch_size,
         "num_workers": workers,
         "encode": encode,
         "env_frames_per_s": round(c.frames / c.train_seconds, 1),
