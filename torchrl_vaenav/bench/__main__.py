@@ -65,7 +65,6 @@ def main(argv: list[str] | None = None) -> None:
         result = run(repeats=args.repeats)
     elif args.what == "train":
         from torchrl_vaenav.bench.train import run
-
         from torchrl_vaenav.config import TrainConfig
 
         batch = args.batch_size or TrainConfig().replay_buffer.batch_size
