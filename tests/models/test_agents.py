@@ -109,3 +109,27 @@ def test_lstm_front_rejects_wrong_stacks():
 def test_bad_names(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_mobilenet_front_channels_last_matches_the_contiguous_format():
+    from torchrl_vaenav.models import MobileNetFront
+
+    torch.manual_seed(0)
+    fast, plain = MobileNetFront(), MobileNetFront(channels_last=False)
+    plain.load_state_dict(fast.state_dict())
+    conv = fast.net.features[0][0].weight
+    assert conv.is_contiguous(memory_format=torch.channels_last) and not conv.is_contiguous()
+    pixels = observation("mobilenet", (2, 3))
+    torch.manual_seed(1)  # the same dropout mask (MobileNetV2's classifier) for both
+    out_fast = fast(pixels)
+    torch.manual_seed(1)
+    out_plain = plain(pixels)
+    assert out_fast.shape == (2, 3, 32)
+    torch.testing.assert_close(out_fast, out_plain, rtol=1e-4, atol=1e-4)
+    # gradients, in eval mode: in training mode they are sensitive to rounding (ReLU6 clamps, the batch
+    # statistics of a small batch), and a 1e-6 change of the input moves them by up to 5% in either format
+    fast.eval(), plain.eval()
+    fast(pixels).square().sum().backward()
+    plain(pixels).square().sum().backward()
+    for (name, a), b in zip(fast.named_parameters(), plain.parameters(), strict=True):
+        torch.testing.assert_close(a.grad, b.grad, rtol=1e-3, atol=1e-3 * b.grad.abs().max().item(), msg=name)

@@ -11,7 +11,8 @@ connected layers:
 Fronts: ``single`` is the identity on the 32-d latent; ``continuous`` and ``stm`` run a one-layer
 LSTM (hidden 8) over the 4 stacked frames and flatten its 4 outputs to 32 (``torch.nn.LSTM``; TD3Loss
 runs the twin critics of these models in a loop, as ``vmap`` has no batching rule for its kernel);
-``mobilenet`` is torchvision's MobileNetV2, untrained, with ``k = 32`` outputs, on raw pixels. Actor and
+``mobilenet`` is torchvision's MobileNetV2, untrained, with ``k = 32`` outputs, on raw pixels, in the
+channels-last memory format (its twin critics also run in a loop: see ``ModelSpec.vmap_critics``). Actor and
 critic get separate fronts.
 """
 
@@ -76,19 +77,30 @@ class LSTMFront(nn.Module):
 
 
 class MobileNetFront(nn.Module):
-    """``pixels [..., 3, H, W]`` uint8 -> MobileNetV2 (untrained) -> ``[..., k]``."""
+    """``pixels [..., 3, H, W]`` uint8 -> MobileNetV2 (untrained) -> ``[..., k]``.
 
-    def __init__(self, k: int = FEATURES) -> None:
+    The network runs in the channels-last memory format (its convolution weights and every activation):
+    on this project's CPU, oneDNN's kernels for it make a forward pass about 2x and a forward + backward
+    pass about 1.6x faster than the default contiguous format, with the same weights and outputs
+    (docs/benchmarks.md, "MobileNetV2 + TD3 on this CPU"). ``channels_last=False`` keeps the default format.
+    """
+
+    def __init__(self, k: int = FEATURES, *, channels_last: bool = True) -> None:
         super().__init__()
         from torchvision.models import mobilenet_v2
 
         self.features = k
+        self.channels_last = channels_last
         self.net = mobilenet_v2(weights=None, num_classes=k)
+        if channels_last:
+            self.net.to(memory_format=torch.channels_last)
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
         batch = pixels.shape[:-3]
         x = pixels.reshape(-1, *pixels.shape[-3:])
         x = x.float().div(127.5).sub(1.0) if x.dtype == torch.uint8 else x * 2.0 - 1.0
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
         return self.net(x).reshape(*batch, self.features)
 
 

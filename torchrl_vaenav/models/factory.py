@@ -45,8 +45,13 @@ class ModelSpec:
 
     @property
     def vmap_critics(self) -> bool:
-        """Whether TD3Loss may run the twin critics under ``torch.vmap`` (not through ``nn.LSTM``)."""
-        return self.front != "lstm"
+        """Whether TD3Loss runs the twin critics under ``torch.vmap`` rather than in a loop.
+
+        Only the identity front: ``nn.LSTM`` has no batching rule, and a vmapped MobileNetV2 becomes grouped
+        convolutions that cannot use the channels-last format, which made a TD3 update 2x slower than the loop
+        (docs/benchmarks.md, "MobileNetV2 + TD3 on this CPU").
+        """
+        return self.front == "identity"
 
     def feature_size(self, *, latent_dim: int = LATENT_DIM, imu_dim: int = IMU_DIM) -> int:
         """Size of one frame's state vector (0 for a model that reads pixels)."""
