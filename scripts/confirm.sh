@@ -11,20 +11,34 @@
 #   best   paper plus spread starts (env.start_spread=0.5), a departure from the paper's single start point
 #   shuffled  best on a new obstacle order at every reset, appearance fixed (env.layout=shuffled): for the
 #          rearranged corridor (test flights: the train and rearranged corridors, as for the others)
+#   random best on a new random corridor at every reset (env.layout=random); also flown 100 times on each of the
+#          held-out random corridors 1001, 1002 and 1003 (eval/random-100N.csv, pooled by the report)
 # Runs land in runs/confirm/stm_<recipe>__<seed>, each flown 100 times on the train and rearranged corridors
 # (latest.pt into eval/, best.pt into eval_best/); `python recipes/report.py --collect runs/confirm --study
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipe=${1:?usage: scripts/confirm.sh paper|best|shuffled SEED}
-seed=${2:?usage: scripts/confirm.sh paper|best|shuffled SEED}
+recipe=${1:?usage: scripts/confirm.sh paper|best|shuffled|random SEED}
+seed=${2:?usage: scripts/confirm.sh paper|best|shuffled|random SEED}
 VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
 PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 case $recipe in
     paper) LEVERS=$PAPER ;;
     best) LEVERS="$PAPER env.start_spread=0.5" ;;
     shuffled) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled" ;;
-    *) echo "scripts/confirm.sh: recipe must be paper, best or shuffled, got '$recipe'" >&2; exit 2 ;;
+    random) LEVERS="$PAPER env.start_spread=0.5 env.layout=random" ;;
+    *) echo "scripts/confirm.sh: recipe must be paper, best, shuffled or random, got '$recipe'" >&2; exit 2 ;;
 esac
 STUDY_DIR=runs/confirm STUDY_RUNS="stm:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \
     STUDY_EXTRA="eval.final_flights=0 logger.backend=csv $LEVERS" bash scripts/study.sh
+dir=runs/confirm/stm_${recipe}__$seed
+if [[ $recipe == random && -f $dir/result.json ]]; then
+    source scripts/_venv.sh
+    for corridor in 1001 1002 1003; do
+        if [[ ! -f $dir/eval/random-$corridor.csv ]]; then
+            echo "== evaluate $dir on the held-out random corridor $corridor"
+            python recipes/evaluate.py "$dir/latest.pt" --layout random --layout-seed $corridor --flights 100 \
+                --out "$dir/eval" || echo "!! evaluation of $dir on random corridor $corridor failed"
+        fi
+    done
+fi
