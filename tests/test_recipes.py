@@ -38,6 +38,13 @@ def test_bench_cli_rejects_bad_values():
         text=True,
     )
     assert figure.returncode == 2 and "--figure must be a .png path" in figure.stderr
+    batch = subprocess.run(
+        [sys.executable, "-m", "torchrl_vaenav.bench", "train", "--batch-size", "256", "--init", "200"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert batch.returncode == 2 and "--init >= the TD3 batch (256)" in batch.stderr
 
 
 def test_env_soak_figure(tmp_path):
