@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> None:
         from torchrl_vaenav.bench.train import run
         from torchrl_vaenav.config import TrainConfig
 
-        batch = args.batch_size or TrainConfig().replay_buffer.batch_size
+        batch = TrainConfig().replay_buffer.batch_size if args.batch_size is None else args.batch_size
         if args.frames < 1 or args.init < batch or args.utd_ratio <= 0 or args.workers < 1 or batch < 1:
             parser.error(
                 f"--frames must be >= 1, --init >= the TD3 batch ({batch}), --utd-ratio > 0, --workers >= 1, "

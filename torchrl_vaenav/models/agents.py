@@ -82,7 +82,7 @@ class MobileNetFront(nn.Module):
     The network runs in the channels-last memory format (its convolution weights and every activation):
     on this project's CPU, oneDNN's kernels for it make a forward pass about 2x and a forward + backward
     pass about 1.6x faster than the default contiguous format, with the same weights and outputs
-    (docs/benchmarks.md, "MobileNetV2 + TD3 on this CPU"). ``channels_last=False`` keeps the default format.
+    (docs/benchmarks.md, "The MobileNetV2 update, made faster"). ``channels_last=False`` keeps the default format.
     """
 
     def __init__(self, k: int = FEATURES, *, channels_last: bool = True) -> None:

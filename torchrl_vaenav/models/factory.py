@@ -49,7 +49,7 @@ class ModelSpec:
 
         Only the identity front: ``nn.LSTM`` has no batching rule, and a vmapped MobileNetV2 becomes grouped
         convolutions that cannot use the channels-last format, which made a TD3 update 2x slower than the loop
-        (docs/benchmarks.md, "MobileNetV2 + TD3 on this CPU").
+        (docs/benchmarks.md, "The MobileNetV2 update, made faster").
         """
         return self.front == "identity"
 
