@@ -103,7 +103,9 @@ def main(cfg: DictConfig) -> None:
     if result.last_eval is not None and not result.interrupted:
         print(flight_summary_line(result.last_eval, title=f"final evaluation ({result.last_eval['flights']} flights)"))
     print(f"run directory: {Path(config.output_dir).resolve()}")
-    # written last and atomically: scripts/study.sh takes a result.json as "this run is finished"
+    if result.interrupted:  # scripts/study.sh takes a result.json as "this run is finished": none here
+        return
+    # written last and atomically
     write_text_atomic(
         Path(config.output_dir) / "result.json",
         json.dumps({"counters": vars(c), "timing": vars(t), "last_eval": result.last_eval}, indent=2, default=str),

@@ -38,6 +38,8 @@ for run in $RUNS; do
         # shellcheck disable=SC2086
         python recipes/train.py model="$model" seed="$seed" output_dir="$dir" resume=true progress=false $EXTRA \
             || { echo "!! $dir did not finish"; continue; }
+        # an interrupted run (SIGINT/SIGTERM: checkpoint saved) writes no result.json; the same command resumes it
+        [[ -f "$dir/result.json" ]] || { echo "!! $dir was stopped before its end"; continue; }
     fi
     # a finished run's replay buffer dump (up to a few GB) serves only to extend it: the study does not keep it
     [[ -f "$dir/result.json" ]] && rm -rf "$dir"/replay_buffer-*

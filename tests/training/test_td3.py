@@ -184,6 +184,7 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_cleanly(tmp_path):
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 0, stderr[-2000:]
     assert "interrupted: checkpoint saved" in stdout
+    assert not (out / "result.json").exists(), "an interrupted run must not look finished to scripts/study.sh"
     data = load_checkpoint(out / "latest.pt", kind=CHECKPOINT_KIND)
     assert 0 < data["counters"]["frames"] < 100000
 
