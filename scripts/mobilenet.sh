@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # MobileNetV2 + TD3 at the paper's budget (section 4.5, Table 8: 7,000 TD3 updates), one seed per call, on the
 # CPU: 3,000 random frames, then 7,000 frames with one update each at batch 32 (the paper's batch, 128, is
-# about 4x slower per update). Resumable like scripts/study.sh: a checkpoint (with the replay buffer) at every
+# 4x the work per update). Resumable like scripts/study.sh: a checkpoint (with the replay buffer) at every
 # collector batch of 200 frames, about 25 min of updates; run it again after an interruption and it continues
-# from latest.pt (a SIGTERM also saves one at the next safe point). On one torch thread beside other work an
-# update takes about 8 s, so a run spans several sessions:
+# from latest.pt (a SIGTERM also saves one at the next safe point). On one torch thread beside one other run an
+# update took 5.6-6.3 s (2026-12-16, docs/benchmarks.md), so a run spans several sessions:
 #
 #   OMP_NUM_THREADS=1 bash scripts/mobilenet.sh 0 &
 #

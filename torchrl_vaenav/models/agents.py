@@ -80,8 +80,8 @@ class MobileNetFront(nn.Module):
     """``pixels [..., 3, H, W]`` uint8 -> MobileNetV2 (untrained) -> ``[..., k]``.
 
     The network runs in the channels-last memory format (its convolution weights and every activation):
-    on this project's CPU, oneDNN's kernels for it make a forward pass about 2x and a forward + backward
-    pass about 1.6x faster than the default contiguous format, with the same weights and outputs
+    on this project's CPU, oneDNN's kernels for it make the TD3 update faster than the default contiguous
+    format, with the same weights and outputs
     (docs/benchmarks.md, "The MobileNetV2 update, made faster"). ``channels_last=False`` keeps the default format.
     """
 
