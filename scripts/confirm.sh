@@ -11,6 +11,8 @@
 #   best   paper plus spread starts (env.start_spread=0.5), a departure from the paper's single start point
 #   shuffled  best on a new obstacle order at every reset, appearance fixed (env.layout=shuffled): for the
 #          rearranged corridor (test flights: the train and rearranged corridors, as for the others)
+#   mixed  shuffled with half of the training resets on the train corridor (env.train_share=0.5): for both the
+#          train and the rearranged corridor
 #   random best on a new random corridor at every reset (env.layout=random); also flown 100 times on each of the
 #          held-out random corridors 1001, 1002 and 1003 (eval/random-100N.csv, pooled by the report)
 # Runs land in runs/confirm/stm_<recipe>__<seed>, each flown 100 times on the train and rearranged corridors
@@ -18,16 +20,17 @@
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipe=${1:?usage: scripts/confirm.sh paper|best|shuffled|random SEED}
-seed=${2:?usage: scripts/confirm.sh paper|best|shuffled|random SEED}
+recipe=${1:?usage: scripts/confirm.sh paper|best|shuffled|mixed|random SEED}
+seed=${2:?usage: scripts/confirm.sh paper|best|shuffled|mixed|random SEED}
 VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
 PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 case $recipe in
     paper) LEVERS=$PAPER ;;
     best) LEVERS="$PAPER env.start_spread=0.5" ;;
     shuffled) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled" ;;
+    mixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled env.train_share=0.5" ;;
     random) LEVERS="$PAPER env.start_spread=0.5 env.layout=random" ;;
-    *) echo "scripts/confirm.sh: recipe must be paper, best, shuffled or random, got '$recipe'" >&2; exit 2 ;;
+    *) echo "scripts/confirm.sh: recipe must be paper, best, shuffled, mixed or random, got '$recipe'" >&2; exit 2 ;;
 esac
 STUDY_DIR=runs/confirm STUDY_RUNS="stm:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \
     STUDY_EXTRA="eval.final_flights=0 logger.backend=csv $LEVERS" bash scripts/study.sh

@@ -15,7 +15,7 @@ import torch
 
 from torchrl_vaenav.models.factory import MODELS
 from torchrl_vaenav.sim.config import FINISHES
-from torchrl_vaenav.sim.layouts import parse_order
+from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, parse_order
 
 EXPLORATIONS = ("gaussian", "ou")
 BACKENDS = ("local", "ray")  # collector.backend
@@ -42,6 +42,9 @@ class EnvConfig:
     # reaching the finish: terminal (the paper) or truncate (TD targets bootstrap beyond the finish; the end
     # wall moves out of the camera's range), for training and test flights alike
     finish: str = "terminal"
+    # with a layout drawn at every reset (random or shuffled): the share of *training* resets (in [0, 1]) that fly
+    # the train corridor instead of a new draw; test flights fly their own layout. 0: every reset draws
+    train_share: float = 0.0
 
 
 @dataclass
@@ -284,6 +287,14 @@ def _validate_env(env: EnvConfig) -> None:
     if env.start_spread > 1:
         raise ValueError(f"env.start_spread must be a share in [0, 1], got {env.start_spread!r}")
     _choice("env.finish", env.finish, FINISHES)
+    _positive("env.train_share", env.train_share, allow_zero=True)
+    if env.train_share > 1:
+        raise ValueError(f"env.train_share must be a share in [0, 1], got {env.train_share!r}")
+    if env.train_share > 0 and env.layout not in DRAWN_LAYOUTS:
+        raise ValueError(
+            f"env.train_share={env.train_share!r} mixes the train corridor into a layout drawn at every reset; "
+            f"env.layout must be one of {list(DRAWN_LAYOUTS)}, got {env.layout!r}"
+        )
 
 
 def _validate_vae(vae: VAEConfig) -> None:

@@ -88,6 +88,26 @@ def test_shuffled_layout_changes_order_only(make_sim):
     assert fixed.layout.order == first == make_layout("shuffled", np.random.default_rng(7)).order
 
 
+@pytest.mark.parametrize("layout", ["shuffled", "random"])
+def test_train_share_mixes_the_train_corridor_into_drawn_layouts(make_sim, layout):
+    sim = make_sim(seed=2, layout=layout, train_share=0.5)
+    trains = 0
+    for _ in range(100):
+        sim.reset()
+        if sim.layout.name == "train":
+            trains += 1
+            assert sim.layout.order == TRAIN_ORDER and sim.layout.texture_style == 0
+            assert all(o.dy == 0.0 and o.colour == OBSTACLES[o.id].colour for o in sim.layout.obstacles)
+        else:
+            assert sim.layout.name == layout
+    assert 30 <= trains <= 70, f"{trains} of 100 resets flew the train corridor with train_share=0.5"
+    # train_share=0 draws nothing more than before: the same corridors as a simulator built without the option
+    a, b = make_sim(seed=3, layout=layout), make_sim(seed=3, layout=layout, train_share=0.0)
+    for _ in range(5):
+        a.reset(), b.reset()
+        assert a.layout == b.layout and np.array_equal(a.position, b.position)
+
+
 def test_is_free(make_sim):
     sim = make_sim(seed=0)
     sim.reset()
@@ -106,11 +126,18 @@ def test_is_free(make_sim):
         ("start_spread", 1.5, "start_spread must be a share in \\[0, 1\\]"),
         ("start_spread", -0.1, "start_spread must be a share"),
         ("finish", "bonus", "finish must be one of \\['terminal', 'truncate'\\]"),
+        ("train_share", 1.5, "train_share must be a share in \\[0, 1\\]"),
+        ("train_share", 0.5, "train_share=0.5 needs a layout drawn at every reset .* got layout='train'"),
     ],
 )
 def test_bad_lever_values(field, value, match):
     with pytest.raises(ValueError, match=match):
         SimConfig(**{field: value})
+
+
+def test_train_share_needs_a_layout_drawn_at_every_reset():
+    with pytest.raises(ValueError, match="got layout='random', layout_seed=1001"):
+        SimConfig(layout="random", layout_seed=1001, train_share=0.5)
 
 
 def test_shuffled_needs_a_generator():

@@ -122,12 +122,25 @@ def test_only_training_envs_spread_their_starts(tmp_path):
         trainer.close()
 
 
+def test_only_training_envs_mix_in_the_train_corridor(tmp_path):
+    trainer = Trainer(smoke(tmp_path, "single", **{"env.layout": "shuffled", "env.train_share": 0.5}))
+    try:
+        assert trainer.env.base_env.config.train_share == 0.5
+        trainer.evaluate(1)
+        assert trainer.eval_env.base_env.config.train_share == 0.0
+        assert trainer.eval_env.base_env.config.layout == "shuffled"
+    finally:
+        trainer.close()
+
+
 @pytest.mark.parametrize(
     ("path", "value", "match"),
     [
         ("vae.train", False, "vae.train=false freezes the VAE from the start: give the VAE to freeze with vae.init"),
         ("vae.init", "no/such/vae.pt", "vae.init: no file at 'no/such/vae.pt'"),
         ("env.start_spread", 2.0, "env.start_spread must be a share in \\[0, 1\\]"),
+        ("env.train_share", 1.5, "env.train_share must be a share in \\[0, 1\\]"),
+        ("env.train_share", 0.5, "env.layout must be one of \\['random', 'shuffled'\\], got 'train'"),
         ("env.finish", "bonus", "env.finish: unknown 'bonus'; accepted: \\['terminal', 'truncate'\\]"),
         ("optim.n_steps", 0, "optim.n_steps must be a finite integer > 0"),
     ],

@@ -27,7 +27,8 @@ def make_base_env(
     """The configured :class:`CorridorEnv`, without transforms.
 
     ``layout`` (and ``layout_seed`` for ``"random"`` or ``"shuffled"``) override the configuration's layout.
-    Only a ``training`` env spreads its starts (``env.start_spread``); any other starts at the start line.
+    Only a ``training`` env spreads its starts (``env.start_spread``), any other starts at the start line; only a
+    ``training`` env of the configured layout mixes in the train corridor (``env.train_share``).
     """
     return CorridorEnv(
         seed=seed,
@@ -39,6 +40,7 @@ def make_base_env(
         max_steps=cfg.env.max_steps,
         start_spread=cfg.env.start_spread if training else 0.0,
         finish=cfg.env.finish,
+        train_share=cfg.env.train_share if training and layout is None else 0.0,
     )
 
 

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass, field
 
 from torchrl_vaenav.sim.geometry import CORRIDOR_LENGTH
-from torchrl_vaenav.sim.layouts import LayoutSpec, parse_order
+from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, LayoutSpec, parse_order
 
 RENDERERS = ("tiny", "egl")
 FINISHES = ("terminal", "truncate")
@@ -52,6 +52,9 @@ class SimConfig:
             terminates) or ``"truncate"`` (the episode is truncated, so a TD target bootstraps from the
             value beyond the finish, and the end wall stands ``far`` + 1 m beyond the finish line, out of
             the camera's range; with ``"terminal"`` it stands 3 m beyond).
+        train_share: for a layout drawn at every reset (``"random"`` or ``"shuffled"`` without a
+            ``layout_seed``), the share of resets, in [0, 1], that fly the ``"train"`` corridor instead
+            of a newly drawn one. 0 (every reset draws) by default; for training only.
     """
 
     layout: LayoutSpec = "train"
@@ -74,6 +77,7 @@ class SimConfig:
     renderer: str = "tiny"
     start_spread: float = 0.0
     finish: str = "terminal"
+    train_share: float = 0.0
     _order: object = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
@@ -103,6 +107,13 @@ class SimConfig:
             raise ValueError(f"max_steps must be a positive integer or None, got {self.max_steps!r}")
         if not isinstance(self.start_spread, int | float) or not 0 <= self.start_spread <= 1:
             raise ValueError(f"start_spread must be a share in [0, 1], got {self.start_spread!r}")
+        if not isinstance(self.train_share, int | float) or not 0 <= self.train_share <= 1:
+            raise ValueError(f"train_share must be a share in [0, 1], got {self.train_share!r}")
+        if self.train_share > 0 and (self._order not in DRAWN_LAYOUTS or self.layout_seed is not None):
+            raise ValueError(
+                f"train_share={self.train_share!r} needs a layout drawn at every reset ('random' or 'shuffled' "
+                f"with layout_seed None), got layout={self.layout!r}, layout_seed={self.layout_seed!r}"
+            )
         if self.finish not in FINISHES:
             raise ValueError(f"finish must be one of {list(FINISHES)}, got {self.finish!r}")
         if self.renderer not in RENDERERS:

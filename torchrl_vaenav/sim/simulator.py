@@ -178,7 +178,7 @@ class CorridorSim:
         if seed is not None:
             self.seed(seed)
         if self._fixed_layout is None:
-            set_layout(self._world, make_layout(self.config.layout, self._rng))
+            set_layout(self._world, self._draw_layout())
         self._position = self._start_position()
         self._velocity = np.array([self.config.forward_speed, 0.0, 0.0])
         self._acceleration = np.zeros(3)
@@ -188,6 +188,15 @@ class CorridorSim:
         self._events = Events()
         rgb, depth, _ = self._camera.render(self._position)
         return Observation(rgb, depth, self._imu())
+
+    def _draw_layout(self) -> Layout:
+        """A reset's corridor for a drawn layout: a new draw, or for a share ``train_share`` of resets the train
+        corridor."""
+        cfg = self.config
+        # the draw is made only when mixing, so train_share=0 keeps the generator's sequence as it was
+        if cfg.train_share > 0 and self._rng.uniform() < cfg.train_share:
+            return make_layout("train")
+        return make_layout(cfg.layout, self._rng)
 
     def _start_position(self) -> np.ndarray:
         cfg, rng = self.config, self._rng
