@@ -39,6 +39,8 @@ from torchrl_vaenav.evaluation.study import (
 
 COMMAND = "python recipes/report.py"
 ORDER = ["reference", "stm", "continuous", "single", "mobilenet"]
+# scripts/mobilenet.sh's budgets: the paper's 7,000 TD3 updates, and the default stm run's compute
+MOBILENET_PAPER_BUDGET, MOBILENET_EQUAL_TIME = "mobilenet_paper_budget", "mobilenet_equal_time"
 OPTION_FILES = ("config.json", "final_eval.json", "summary.json")
 
 
@@ -93,7 +95,7 @@ def _bars(groups) -> list[str]:
             f"{100 * PAPER_REARRANGED_STM_RATE:.0f}%: {'met' if r > PAPER_REARRANGED_STM_RATE else 'missed'})."
             + _beside_randomised(groups, "rearranged")
         )
-    models = ("stm", "continuous", "single", "mobilenet")
+    models = ("stm", "continuous", "single", _mobilenet_group(groups))
     ranked = [(g, x[0].iqm.point) for g in models if (x := _rate(groups, g, "train"))]
     if len(ranked) > 1:
         ours = sorted(ranked, key=lambda gr: -gr[1])
@@ -103,6 +105,13 @@ def _bars(groups) -> list[str]:
             f"- Ordering by Eq. 2 IQM on the train corridor: {' > '.join(f'{g} ({100 * v:.1f}%)' for g, v in ours)}"
             f"; the paper's order {' > '.join(paper)} {holds} among the models run."
             + _budget_caveat(groups, [g for g, _ in ranked])
+        )
+    equal = _rate(groups, MOBILENET_EQUAL_TIME, "train")
+    if equal and stm:
+        lines.append(
+            f"- MobileNetV2 at the default stm run's compute ({MOBILENET_EQUAL_TIME}, "
+            f"{budget_label(groups[MOBILENET_EQUAL_TIME][0])}): Eq. 2 IQM {100 * equal[0].iqm.point:.1f}% on the "
+            f"train corridor against stm's {100 * stm[0].iqm.point:.1f}%, {equal[0].seeds} seed(s)."
         )
     missing = [g for g in ("stm", "continuous", "single", "mobilenet") if g not in groups]
     if len(missing) == 4 and len(lines) == 2:  # none of the paper's models (a screen): no bars to state
@@ -117,6 +126,11 @@ def _bars(groups) -> list[str]:
             f"{rnd[0].seeds} seed(s) (bar 80%: {'met' if r >= 0.8 else f'missed by {100 * (0.8 - r):.1f} points'})."
         )
     return [*lines, ""]
+
+
+def _mobilenet_group(groups) -> str:
+    """The MobileNetV2 runs the ordering ranks: those at the paper's 7,000 updates where the study has them."""
+    return MOBILENET_PAPER_BUDGET if MOBILENET_PAPER_BUDGET in groups else "mobilenet"
 
 
 def _beside_randomised(groups, family: str) -> str:

@@ -147,6 +147,22 @@ def test_report_recipe_end_to_end(tmp_path):
     assert (study / "stm__0" / "eval" / "train.ends.png").read_bytes() == b"png"
     assert "## Where the failed flights end (train corridor)" in text and "(img/ends_stm.png)" in text
     assert (img / "ends_stm.png").is_file() and not (img / "ends_single.png").exists()
+    # the paper-budget MobileNetV2 runs, once collected, are the ones the order ranks; the equal-compute ones
+    # get a line of their own
+    fake_run(runs, "mobilenet_paper_budget__0", "mobilenet", [9, 9, 9, 9], updates=7039, batch=32)
+    fake_run(runs, "mobilenet_equal_time__0", "mobilenet", [0, 0, 0, 1], updates=342, batch=32)
+    done = subprocess.run(
+        [sys.executable, "recipes/report.py", "--collect", runs, "--study", study, "--out", out, "--img", img, "-d0"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    text = out.read_text()
+    assert "Ordering by Eq. 2 IQM on the train corridor: mobilenet_paper_budget (100.0%) > stm" in text
+    assert "the paper's order stm > single > mobilenet_paper_budget does not hold" in text
+    assert "- MobileNetV2 at the default stm run's compute (mobilenet_equal_time, 342 TD3 updates at batch 32)" in text
     missing = subprocess.run(
         [sys.executable, "recipes/report.py", "--study", tmp_path / "nothing"], cwd=ROOT, capture_output=True, text=True
     )
