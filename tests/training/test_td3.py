@@ -83,12 +83,21 @@ def test_training_updates_the_env_encoder_and_logs(tmp_path):
 def test_resume_continues_counters_and_curves(tmp_path):
     first = smoke(tmp_path, "single")
     first.collector.total_frames = 200
-    train(first)
+    before = train(first)
     steps_before = [s for s, _ in read_scalars(first.output_dir)["train/flights"]]
     resumed = dataclasses.replace(first, resume=True)
     resumed.collector = dataclasses.replace(first.collector, total_frames=400)
     result = train(resumed)
     assert result.counters.frames == 400
+    # the time per part carries on over a resume, so the rates (updates / seconds) count both processes'
+    assert before.timing.td3 > 0 and result.timing.td3 > before.timing.td3
+    again = Trainer(dataclasses.replace(resumed, resume=True))
+    try:
+        # the loop's parts (the final save and the final evaluation come after the checkpoint)
+        for part in ("collect", "td3", "vae", "refresh"):
+            assert getattr(again.timing, part) == getattr(result.timing, part), part
+    finally:
+        again.close()
     steps = [s for s, _ in read_scalars(first.output_dir)["train/flights"]]
     assert steps[: len(steps_before)] == steps_before
     assert steps == sorted(set(steps)), "no gap-filling duplicates: every logged step once, in order"

@@ -308,6 +308,7 @@ class Trainer:
             "actor_opt": self.optimizers["actor"].state_dict(),
             "critic_opt": self.optimizers["critic"].state_dict(),
             "counters": dict(vars(self.counters)),
+            "timing": dict(vars(self.timing)),
             "history": {
                 "flight_reward": list(self.history["flight_reward"]),
                 "flight_distance": list(self.history["flight_distance"]),
@@ -340,6 +341,10 @@ class Trainer:
             raise CheckpointError(f"{path} does not match this configuration: {err}") from None
         known = set(Counters.__dataclass_fields__)
         self.counters = Counters(**{k: v for k, v in data["counters"].items() if k in known})
+        # the seconds per part carry on over a resume, as the counters they divide do (absent in checkpoints made
+        # before they were stored: the rates then count from the resume)
+        parts = set(Timing.__dataclass_fields__)
+        self.timing = Timing(**{k: float(v) for k, v in data.get("timing", {}).items() if k in parts})
         self.history = {
             "flight_reward": list(data["history"]["flight_reward"]),
             "flight_distance": list(data["history"]["flight_distance"]),
