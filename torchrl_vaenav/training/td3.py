@@ -112,14 +112,15 @@ def make_loss(cfg: TrainConfig, actor, qvalue, action_spec, device: torch.device
 
 
 def make_optimizers(cfg: TrainConfig, loss: TD3Loss, vae: ConvVAE | None) -> dict[str, torch.optim.Optimizer]:
-    """One Adam per part: ``actor``, ``critic`` and (for the VAE models) ``vae``."""
+    """One Adam per part: ``actor``, ``critic`` and (for the VAE models) ``vae``; fused (one kernel over all the
+    parameters, on the CPU as on CUDA): a sixth of the for-loop Adam's time per step for the stm critics."""
     o = cfg.optim
     optimizers = {
-        "actor": torch.optim.Adam(loss.actor_network_params.values(True, True), lr=o.actor_lr),
-        "critic": torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=o.critic_lr),
+        "actor": torch.optim.Adam(loss.actor_network_params.values(True, True), lr=o.actor_lr, fused=True),
+        "critic": torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=o.critic_lr, fused=True),
     }
     if vae is not None:
-        optimizers["vae"] = torch.optim.Adam(vae.parameters(), lr=cfg.vae.lr)
+        optimizers["vae"] = torch.optim.Adam(vae.parameters(), lr=cfg.vae.lr, fused=True)
     return optimizers
 
 
