@@ -14,6 +14,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from torchrl_vaenav.checkpoint import write_text_atomic
@@ -126,6 +127,79 @@ def _bars(groups) -> list[str]:
             f"{rnd[0].seeds} seed(s) (bar 80%: {'met' if r >= 0.8 else f'missed by {100 * (0.8 - r):.1f} points'})."
         )
     return [*lines, ""]
+
+
+@dataclass(frozen=True)
+class RecipeBar:
+    """The whole-corridor bars of a recipe (scripts/confirm.sh), each an IQM over seeds of 100 test flights."""
+
+    protocol: str
+    train_rate: float  # Eq. 2 on the train corridor, at least
+    train_distance: float  # m, at least
+    rearranged_rate: float  # Eq. 2 on the rearranged corridor
+    rearranged_strictly: bool  # "more than" (the paper protocol) rather than "at least"
+    o9_passes: bool  # O9 passed in some train-corridor test flights
+
+
+_BEST = RecipeBar("project's best recipe", 0.95, 32.0, 0.85, False, False)
+RECIPE_BARS = {
+    "stm_paper": RecipeBar(
+        "paper protocol", PAPER_TRAIN["stm"][1], PAPER_TRAIN["stm"][0], PAPER_REARRANGED_STM_RATE, True, True
+    ),
+    "stm_best": _BEST,
+    "stm_shuffled": _BEST,
+    "stm_mixed": _BEST,
+}
+RANDOM_BAR = 0.80  # Eq. 2 on held-out random corridors, trained with randomisation (stm_random)
+SEEDS_ASKED = 3
+
+
+def _verdict(value: float, bar: float, *, strictly: bool = False, unit: str = "%") -> str:
+    scale = 100 if unit == "%" else 1
+    met = value > bar if strictly else value >= bar
+    return "met" if met else f"missed by {scale * (bar - value):.1f}{' points' if unit == '%' else ' m'}"
+
+
+def _recipe_bars(groups) -> list[str]:
+    """One line per recipe group of ``RECIPE_BARS`` (and ``stm_random``) with its bars, met or missed by how much."""
+    lines = []
+    for group, bar in RECIPE_BARS.items():
+        train, rearranged = _rate(groups, group, "train"), _rate(groups, group, "rearranged")
+        if not train and not rearranged:
+            continue
+        parts = []
+        if train:
+            rate, dist = train
+            parts.append(
+                f"train corridor Eq. 2 IQM {100 * rate.iqm.point:.1f}% (bar {100 * bar.train_rate:.1f}%: "
+                f"{_verdict(rate.iqm.point, bar.train_rate)}), distance IQM {dist.iqm.point:.1f} m (bar "
+                f"{bar.train_distance} m: {_verdict(dist.iqm.point, bar.train_distance, unit='m')})"
+            )
+            if bar.o9_passes:
+                rows = [s for r in groups[group] if (s := run_summary(r, "train")) and "times_avoided" in s]
+                passes, flights = sum(s["times_avoided"][-1] for s in rows), sum(s["flights"] for s in rows)
+                met = "met" if passes else "missed"
+                parts.append(f"O9 passed in {passes} of {flights} test flights (bar: some: {met})")
+        if rearranged:
+            r, strictly = rearranged[0].iqm.point, bar.rearranged_strictly
+            parts.append(
+                f"rearranged corridor Eq. 2 IQM {100 * r:.1f}% (bar {'more than' if strictly else 'at least'} "
+                f"{100 * bar.rearranged_rate:.0f}%: {_verdict(r, bar.rearranged_rate, strictly=strictly)})"
+            )
+        seeds = max(x[0].seeds for x in (train, rearranged) if x)
+        asked = "" if seeds >= SEEDS_ASKED else f"; the bars ask for {SEEDS_ASKED}"
+        lines.append(f"- {group} (bars of the {bar.protocol}), {seeds} seed(s){asked}: {'; '.join(parts)}.")
+    if "stm" not in groups and (rnd := _rate(groups, "stm_random", "random")):  # a study's stm_random: in _bars
+        r, seeds = rnd[0].iqm.point, rnd[0].seeds
+        asked = "" if seeds >= SEEDS_ASKED else f"; the bar asks for {SEEDS_ASKED}"
+        lines.append(
+            f"- stm_random (bars of the project's best recipe, trained with randomisation), {seeds} seed(s){asked}: "
+            f"held-out random corridors Eq. 2 IQM {100 * r:.1f}% (bar {100 * RANDOM_BAR:.0f}%: "
+            f"{_verdict(r, RANDOM_BAR)})."
+        )
+    if lines:
+        lines = ["## The whole-corridor bars", "", *lines, ""]
+    return lines
 
 
 def _mobilenet_group(groups) -> str:
@@ -241,6 +315,7 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None,
         )
     lines += [""]
     lines += _bars(groups)
+    lines += _recipe_bars(groups)
     families = [
         ("train", "Train corridor (Tables 5-8)"),
         ("rearranged", "Rearranged corridor 7-5-8-9-2-1-6-4-3 (Table 9)"),

@@ -151,6 +151,8 @@ def test_report_recipe_end_to_end(tmp_path):
     # get a line of their own
     fake_run(runs, "mobilenet_paper_budget__0", "mobilenet", [9, 9, 9, 9], updates=7039, batch=32)
     fake_run(runs, "mobilenet_equal_time__0", "mobilenet", [0, 0, 0, 1], updates=342, batch=32)
+    # a recipe of scripts/confirm.sh gets its whole-corridor bars, each met or missed by how much
+    fake_run(runs, "stm_paper__0", "stm", [9, 9, 9, 0])
     done = subprocess.run(
         [sys.executable, "recipes/report.py", "--collect", runs, "--study", study, "--out", out, "--img", img, "-d0"],
         cwd=ROOT,
@@ -163,6 +165,10 @@ def test_report_recipe_end_to_end(tmp_path):
     assert "Ordering by Eq. 2 IQM on the train corridor: mobilenet_paper_budget (100.0%) > stm" in text
     assert "the paper's order stm > single > mobilenet_paper_budget does not hold" in text
     assert "- MobileNetV2 at the default stm run's compute (mobilenet_equal_time, 342 TD3 updates at batch 32)" in text
+    paper = next(line for line in text.splitlines() if line.startswith("- stm_paper (bars of the paper protocol)"))
+    assert "1 seed(s); the bars ask for 3: train corridor Eq. 2 IQM 97.2% (bar 86.4%: met)" in paper
+    assert "distance IQM 27.0 m (bar 22.6 m: met); O9 passed in 3 of 4 test flights (bar: some: met)" in paper
+    assert "rearranged corridor Eq. 2 IQM 97.2% (bar more than 70%: met)" in paper
     missing = subprocess.run(
         [sys.executable, "recipes/report.py", "--study", tmp_path / "nothing"], cwd=ROOT, capture_output=True, text=True
     )
@@ -223,3 +229,18 @@ def test_report_recipe_skips_damaged_runs(tmp_path):
     (warning,) = report()
     assert warning.startswith("warning: skipped run stm__1: eval/rearranged.records.json is not JSON")
     assert "| stm | 1 | 22.0 |" in out.read_text()  # the report is made from the one intact run
+
+
+def test_bar_verdicts_say_by_how_much_a_bar_is_missed(monkeypatch):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("report_recipe", ROOT / "recipes" / "report.py")
+    report = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "report_recipe", report)  # its dataclasses look their module up there
+    spec.loader.exec_module(report)
+    assert report._verdict(0.90, 0.95) == "missed by 5.0 points" and report._verdict(0.95, 0.95) == "met"
+    assert report._verdict(28.2, 32.0, unit="m") == "missed by 3.8 m"
+    assert (
+        report._verdict(0.70, 0.70, strictly=True).startswith("missed")
+        and report._verdict(0.71, 0.70, strictly=True) == "met"
+    )
