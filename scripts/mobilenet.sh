@@ -19,7 +19,7 @@ budget=${2:-paper_budget}
 case $budget in
     # 3,000 random frames, then 7,000 frames with one update each
     paper_budget)
-        frames=10000 utd=1.0
+        frames=10000 utd=1.0 every=1000 best="train rearranged"
         # seed 0 lost its replay buffer dump at 3,600 frames (639 updates; the dumps were deleted by a study.sh
         # fixed since) and refilled 3,000 frames with its policy (3,600-6,600), updates resuming with the batch
         # that completed the refill (6,400-6,600): 13,000 frames give it 639 + 6,600 = 7,239 updates
@@ -27,11 +27,12 @@ case $budget in
     # equal compute to the default stm run (24.6 min of training, docs/training.md): 3,000 random frames, then
     # 342 updates (400 frames at 0.855 updates per frame), what 24.6 min buy at the 4.14 s per update and 44 ms
     # per collected frame that `bench train --model mobilenet --batch-size 32` measured on the quiet 2-core
-    # machine (2 torch threads, 2026-12-16, docs/benchmarks.md)
-    equal_time) frames=3400 utd=0.855 ;;
+    # machine (2 torch threads, 2026-12-16, docs/benchmarks.md); no periodic evaluation (it would fall in the
+    # random frames), so no best.pt
+    equal_time) frames=3400 utd=0.855 every=1000000 best="" ;;
     *) echo "scripts/mobilenet.sh: the budget must be paper_budget or equal_time, got '$budget'" >&2; exit 2 ;;
 esac
 B="collector.total_frames=$frames collector.init_random_frames=3000 optim.utd_ratio=$utd replay_buffer.batch_size=32"
-B="$B checkpoint_every=200 eval.every_frames=1000 eval.final_flights=0 logger.backend=csv"
-STUDY_RUNS="mobilenet:$seed" STUDY_TAG=$budget STUDY_BEST_LAYOUTS="train rearranged" \
+B="$B checkpoint_every=200 eval.every_frames=$every eval.final_flights=0 logger.backend=csv"
+STUDY_RUNS="mobilenet:$seed" STUDY_TAG=$budget STUDY_BEST_LAYOUTS=$best \
     STUDY_EXTRA="$B ${MOBILENET_EXTRA:-}" bash scripts/study.sh
