@@ -50,7 +50,7 @@ def _collect(runs_dir: Path, study: Path, depth_frames: int) -> None:
 
     frames = collect_frames(depth_frames, layout="train", seed=123, progress=False) if depth_frames else None
     for run in sorted(p for p in runs_dir.iterdir() if p.is_dir()):
-        if (run / "latest.pt").is_file() and not (run / "summary.json").is_file():
+        if not (run / "summary.json").is_file() and ((run / "latest.pt").is_file() or (run / "config.json").is_file()):
             print(f"skipped {run}: its training has not finished (no summary.json)")
             continue
         try:

@@ -215,6 +215,8 @@ def test_report_recipe_skips_damaged_runs(tmp_path):
     fake_run(runs, "stm__0", "stm", [9, 9, 3, 1])
     fake_run(runs, "stm__1", "stm", [9, 2, 2, 0])
     half(fake_run(runs, "stm__2", "stm", [1, 1, 1, 1]) / "summary.json")  # a run cut off while writing
+    (runs / "stm__3").mkdir()  # a run just started: its configuration, no checkpoint yet
+    (runs / "stm__3" / "config.json").write_text(json.dumps({"model": {"name": "stm"}}))
 
     def report(*extra):
         args = ["recipes/report.py", *extra, "--study", study, "--out", out, "--img", img, "-d0"]
