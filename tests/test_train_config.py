@@ -40,6 +40,8 @@ BAD = [  # (field, value, message)
     ("env.max_steps", 2.5, f"env.max_steps {OPTIONAL}, got 2.5"),
     ("env.start_spread", -0.5, f"env.start_spread {NUMBER} >= 0, got -0.5"),
     ("env.start_spread", 1.5, r"env\.start_spread must be a share in \[0, 1\], got 1\.5"),
+    ("env.train_share", -0.5, f"env.train_share {NUMBER} >= 0, got -0.5"),
+    ("env.train_share", 0.5, r"env\.layout must be one of \['random', 'shuffled'\], got 'train'"),
     ("env.finish", "bonus", r"env\.finish: unknown 'bonus'; accepted: \['terminal', 'truncate'\]"),
     ("model.name", "resnet", r"model\.name: unknown model 'resnet'; accepted: \['single'"),
     ("model.name", ["stm"], r"model\.name: unknown model \['stm'\]"),
