@@ -26,11 +26,12 @@ case $budget in
         # batch cut by a stop (a SIGTERM at 7,000 frames left 1,234 of the 1,239 due)
         [[ $seed == 0 ]] && frames=13000 ;;
     # equal compute to the default stm run (24.6 min of training, docs/training.md): 3,000 random frames, then
-    # 342 updates (400 frames at 0.855 updates per frame), what 24.6 min buy at the 4.14 s per update and 44 ms
+    # 342 updates (two collector batches at 0.855 updates per frame: the batch that completes the random frames
+    # earns its updates, 2,800-3,000, and 3,000-3,200), what 24.6 min buy at the 4.14 s per update and 44 ms
     # per collected frame that `bench train --model mobilenet --batch-size 32` measured on the quiet 2-core
     # machine (2 torch threads, 2026-12-16, docs/benchmarks.md); no periodic evaluation (it would fall in the
     # random frames), so no best.pt
-    equal_time) frames=3400 utd=0.855 every=1000000 best="" ;;
+    equal_time) frames=3200 utd=0.855 every=1000000 best="" ;;
     *) echo "scripts/mobilenet.sh: the budget must be paper_budget or equal_time, got '$budget'" >&2; exit 2 ;;
 esac
 B="collector.total_frames=$frames collector.init_random_frames=3000 optim.utd_ratio=$utd replay_buffer.batch_size=32"
