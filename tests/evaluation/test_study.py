@@ -58,6 +58,14 @@ def fake_run(root, name, model, passed, *, hardware=None, updates=800, batch=128
     return run
 
 
+def run_report(*args) -> None:
+    """``recipes/report.py`` with ``args``, which must succeed."""
+    done = subprocess.run(
+        [sys.executable, "recipes/report.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
 def test_split_name():
     assert split_name("stm_ou__2") == ("stm_ou", 2) and split_name("reference") == ("reference", None)
     with pytest.raises(ValueError, match="<group>__<seed>"):
@@ -99,14 +107,7 @@ def test_best_checkpoint_evaluations_are_kept_apart(tmp_path):
     assert run_summary(loaded, "best-train")["average_distance_m"] == pytest.approx(32.0)
     assert layout_family("best-random-1001") == "best-random" and layout_family("random-1001") == "random"
     out = tmp_path / "results.md"
-    done = subprocess.run(
-        [sys.executable, "recipes/report.py", "--study", tmp_path / "study", "--out", out, "--img", tmp_path / "i"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert done.returncode == 0, done.stderr[-2000:]
+    run_report("--study", tmp_path / "study", "--out", out, "--img", tmp_path / "i")
     text = out.read_text()
     best = text.split("## Checkpoint selection: best.pt beside latest.pt")[1]
     assert "### Train corridor (Tables 5-8): best.pt" in best and "| stm | 1 | 32.0 |" in best
@@ -125,14 +126,7 @@ def test_report_recipe_end_to_end(tmp_path):
     study, out, img = tmp_path / "study", tmp_path / "results.md", tmp_path / "img"
     (study).mkdir()
     (study / "discussion.md").write_text("## Discussion\n\nHand-written.")
-    done = subprocess.run(
-        [sys.executable, "recipes/report.py", "--collect", runs, "--study", study, "--out", out, "--img", img, "-d0"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert done.returncode == 0, done.stderr[-2000:]
+    run_report("--collect", runs, "--study", study, "--out", out, "--img", img, "-d0")
     text = out.read_text()
     assert "## Train corridor (Tables 5-8)" in text and "## Rearranged corridor" in text
     assert "| reference | - | 36.0 | 36.0 [36.0, 36.0] (1 seed; CI over flights) |" in text
@@ -153,14 +147,7 @@ def test_report_recipe_end_to_end(tmp_path):
     fake_run(runs, "mobilenet_equal_time__0", "mobilenet", [0, 0, 0, 1], updates=342, batch=32)
     # a recipe of scripts/confirm.sh gets its whole-corridor bars, each met or missed by how much
     fake_run(runs, "stm_paper__0", "stm", [9, 9, 9, 0])
-    done = subprocess.run(
-        [sys.executable, "recipes/report.py", "--collect", runs, "--study", study, "--out", out, "--img", img, "-d0"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert done.returncode == 0, done.stderr[-2000:]
+    run_report("--collect", runs, "--study", study, "--out", out, "--img", img, "-d0")
     text = out.read_text()
     assert "Ordering by Eq. 2 IQM on the train corridor: mobilenet_paper_budget (100.0%) > stm" in text
     assert "the paper's order stm > single > mobilenet_paper_budget does not hold" in text
