@@ -300,6 +300,10 @@ def test_resume_falls_back_to_the_previous_checkpoint(tmp_path):
     train(cfg)
     out = Path(cfg.output_dir)
     assert (out / "previous.pt").is_file(), "the checkpoint latest.pt replaced stays beside it"
+    # a checkpoint written mid-run counts the training time so far (a run resumed from it keeps its rates)
+    mid, last = (load_checkpoint(out / n, kind=CHECKPOINT_KIND)["counters"] for n in ("previous.pt", "latest.pt"))
+    assert mid["frames"] < last["frames"]
+    assert 0 < mid["train_seconds"] < last["train_seconds"]
     data = bytearray((out / "latest.pt").read_bytes())
     data[len(data) // 2] ^= 0xFF  # a flipped byte: latest.pt fails its digest
     (out / "latest.pt").write_bytes(bytes(data))

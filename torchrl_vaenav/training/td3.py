@@ -276,6 +276,7 @@ class Trainer:
         self._skipped_in_a_row = {"vae": 0, "td3": 0}
         self._vae_lane: concurrent.futures.ThreadPoolExecutor | None = None  # see vae.concurrent
         self.buffer_restored = False  # resumed with the buffer of its checkpoint (see _restore_buffer)
+        self._clock_mark: float | None = None  # while the loop runs: up to when counters.train_seconds counts
         self._buffer_dump: str | None = None  # the buffer dump that latest.pt names
         self._buffer_version = 0  # counts writes into the buffer: an unchanged buffer is not dumped twice
         self._last_dump: tuple[tuple[int, int], dict] | None = None
@@ -426,6 +427,7 @@ class Trainer:
                 good checkpoint stays intact.
         """
         with self.timing("checkpoint"):
+            self._clock()  # a checkpoint written mid-run counts this process's training time so far
             payload = self.state_dict()
             _check_finite(payload, self.counters.frames)
             path = self.out / name
@@ -568,7 +570,7 @@ class Trainer:
         n_steps = cfg.optim.n_steps
         bar = self._progress_bar()
         losses: dict = {}
-        t_loop = t_collect = time.perf_counter()
+        self._clock_mark = t_collect = time.perf_counter()
         # a first Ctrl-C (or SIGTERM) stops at the next update or batch, never inside one; a second one raises
         with StopOnSignal(on_request=_say_stopping) as stop:
             try:
@@ -586,7 +588,7 @@ class Trainer:
                         collector.update_weights()
                     if refresh_due.due(c.frames) and self._vae_trainable():
                         self._refresh()
-                    self._log_batch(losses, t_loop)
+                    self._log_batch(losses)
                     if eval_due.due(c.frames):
                         self._eval_and_keep_best(cfg.eval.flights)
                     if ckpt_due.due(c.frames):
@@ -598,7 +600,8 @@ class Trainer:
             except KeyboardInterrupt:  # the second signal: a stop was already requested
                 pass
             finally:
-                c.train_seconds += time.perf_counter() - t_loop
+                self._clock()
+                self._clock_mark = None
                 bar.close()
                 collector.shutdown()
         self.save()
@@ -696,13 +699,20 @@ class Trainer:
             self.logger.log("train/flight_distance", distance, c.frames)
             self.logger.log("train/flight_obstacles_passed", int(passed), c.frames)
 
-    def _log_batch(self, losses: dict, t_loop: float) -> None:
+    def _clock(self) -> None:
+        """Add the loop's time since the last call to ``counters.train_seconds`` (nothing outside the loop)."""
+        if self._clock_mark is not None:
+            now = time.perf_counter()
+            self.counters.train_seconds += now - self._clock_mark
+            self._clock_mark = now
+
+    def _log_batch(self, losses: dict) -> None:
         c, t = self.counters, self.timing
-        elapsed = max(time.perf_counter() - t_loop, 1e-9)
+        self._clock()
         for k, v in losses.items():
             self.logger.log(f"train/{k}", float(v), c.frames)  # one host sync per batch, not per update
         self.logger.log("train/flights", c.flights, c.frames)
-        self.logger.log("perf/env_frames_per_s", c.frames / (c.train_seconds + elapsed), c.frames)
+        self.logger.log("perf/env_frames_per_s", c.frames / max(c.train_seconds, 1e-9), c.frames)
         self.logger.log("perf/td3_updates_per_s", c.td3_updates / max(t.td3, 1e-9), c.frames)
         if self.vae is not None:
             self.logger.log("perf/vae_updates_per_s", c.vae_updates / max(t.vae, 1e-9), c.frames)
