@@ -53,12 +53,23 @@ def _collect(runs_dir: Path, study: Path, depth_frames: int) -> None:
         if not (run / "summary.json").is_file() and ((run / "latest.pt").is_file() or (run / "config.json").is_file()):
             print(f"skipped {run}: its training has not finished (no summary.json)")
             continue
+        if _interrupted(run):
+            print(f"skipped {run}: its training was stopped before its end (the command that started it resumes it)")
+            continue
         try:
             dest = collect_run(run, study / run.name, depth_frames=frames)
         except ValueError as err:  # a truncated summary.json or config.json: the rest of the study goes on
             _warn(f"skipped run {run.name} ({run}): {err}")
             continue
         print(f"collected {run} -> {dest}")
+
+
+def _interrupted(run: Path) -> bool:
+    """Whether ``run``'s summary says its training was stopped (SIGINT/SIGTERM) and not resumed to its end."""
+    try:
+        return json.loads((run / "summary.json").read_text()).get("interrupted") is True
+    except (OSError, ValueError, AttributeError):
+        return False  # unreadable: collect_run refuses it with its own warning
 
 
 def _warn(line: str) -> None:

@@ -7,15 +7,17 @@
 #
 # Runs land in runs/screens/stm_s10k[_<lever>]__<seed>; `python recipes/report.py --collect runs/screens
 # --study results/screens --out docs/screens.md --img docs/img/screens` reports them.
-# SCREENS picks levers (default: all but bestshuf, in the order below). The frozen-VAE levers use the committed
-# results/vae_spread/vae.pt (python recipes/fit_vae.py --poses spread --out results/vae_spread remakes it) and wait
-# for it if it is being remade.
+# SCREENS picks levers (default: all but bestshuf and papershufvae, in the order below). The frozen-VAE levers use
+# the committed results/vae_spread/vae.pt (python recipes/fit_vae.py --poses spread --out results/vae_spread
+# remakes it), papershufvae results/vae_shuffled/vae.pt (the same with --layout shuffled: poses over corridors of
+# every obstacle order); each waits for its VAE if it is being remade.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seed=${1:?usage: scripts/screen.sh SEED}
 BUDGET="collector.total_frames=10000 collector.init_random_frames=2000 vae.warmup_updates=200 vae.concurrent=false"
 BUDGET+=" eval.every_frames=2500 eval.final_flights=0 logger.backend=csv"
 VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
+VAE_SHUFFLED=${SCREEN_VAE_SHUFFLED:-results/vae_shuffled/vae.pt}
 declare -A LEVER=(
     [base]=""
     [spread]="env.start_spread=0.5"
@@ -27,11 +29,19 @@ declare -A LEVER=(
     [best]="env.start_spread=0.5 env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
     # best on a fresh obstacle order at every reset, appearance fixed (env.layout=shuffled): for the rearranged corridor
     [bestshuf]="env.start_spread=0.5 env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3 env.layout=shuffled"
+    # paper with a VAE that has seen every obstacle order (the agent still trains on the train corridor only)
+    [papershufvae]="env.finish=truncate vae.init=$VAE_SHUFFLED vae.train=false optim.n_steps=3"
 )
 for lever in ${SCREENS:-base spread best paper frozen trunc nstep decay}; do
-    if [[ ${LEVER[$lever]} == *"$VAE"* ]]; then
-        while [[ ! -f $VAE ]]; do sleep 30; done
+    if [[ ! -v LEVER[$lever] ]]; then
+        echo "scripts/screen.sh: unknown lever '$lever'; accepted: ${!LEVER[*]}" >&2
+        exit 2
     fi
+    for vae in "$VAE" "$VAE_SHUFFLED"; do
+        if [[ ${LEVER[$lever]} == *"vae.init=$vae "* ]]; then
+            while [[ ! -f $vae ]]; do sleep 30; done
+        fi
+    done
     tag=s10k${lever:+_$lever}
     [[ $lever == base ]] && tag=s10k
     STUDY_DIR=runs/screens STUDY_RUNS="stm:$seed" STUDY_TAG=$tag STUDY_EXTRA="$BUDGET ${LEVER[$lever]}" STUDY_BEST_LAYOUTS="train rearranged" \

@@ -204,6 +204,10 @@ def test_report_recipe_skips_damaged_runs(tmp_path):
     half(fake_run(runs, "stm__2", "stm", [1, 1, 1, 1]) / "summary.json")  # a run cut off while writing
     (runs / "stm__3").mkdir()  # a run just started: its configuration, no checkpoint yet
     (runs / "stm__3" / "config.json").write_text(json.dumps({"model": {"name": "stm"}}))
+    stopped = fake_run(runs, "stm__4", "stm", [9, 9, 9, 9])  # stopped by a signal: resumable, not finished
+    (stopped / "summary.json").write_text(
+        json.dumps({**json.loads((stopped / "summary.json").read_text()), "interrupted": True})
+    )
 
     def report(*extra):
         args = ["recipes/report.py", *extra, "--study", study, "--out", out, "--img", img, "-d0"]
