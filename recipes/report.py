@@ -32,6 +32,7 @@ from torchrl_vaenav.evaluation.study import (
     depth_vs_avoidance,
     groups_of,
     load_study,
+    minutes_label,
     obstacle_table,
     run_summary,
     side_table,
@@ -319,9 +320,10 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None,
         if run.group == REFERENCE:
             continue
         b = budget(run)
+        minutes = minutes_label(b["minutes"]) + (" min" if b["minutes"] is not None else "")
         lines.append(
             f"| {run.name} | {run.model} | {b['frames'] or '?'} | {b['td3_updates'] or '?'} x {b['batch_size'] or '?'} "
-            f"| {b['minutes']:.1f} min | {run.summary.get('counters', {}).get('vae_skipped', 'not counted')} "
+            f"| {minutes} | {run.summary.get('counters', {}).get('vae_skipped', 'not counted')} "
             f"| {run.hardware} |"
         )
     lines += [""]

@@ -41,11 +41,11 @@ def records(passed, layout=TRAIN, ends=False):
     ]
 
 
-def fake_run(root, name, model, passed, *, hardware=None, updates=800, batch=128, ends=False):
+def fake_run(root, name, model, passed, *, hardware=None, updates=800, batch=128, ends=False, seconds=60.0):
     run = root / name
     (run / "eval").mkdir(parents=True)
     (run / "config.json").write_text(json.dumps({"model": {"name": model}, "replay_buffer": {"batch_size": batch}}))
-    summary = {"counters": {"frames": 1000, "td3_updates": updates, "vae_updates": 100, "train_seconds": 60.0}}
+    summary = {"counters": {"frames": 1000, "td3_updates": updates, "vae_updates": 100, "train_seconds": seconds}}
     if hardware:
         summary["hardware"] = hardware
     (run / "summary.json").write_text(json.dumps(summary))
@@ -144,13 +144,17 @@ def test_report_recipe_end_to_end(tmp_path):
     # the paper-budget MobileNetV2 runs, once collected, are the ones the order ranks; the equal-compute ones
     # get a line of their own
     fake_run(runs, "mobilenet_paper_budget__0", "mobilenet", [9, 9, 9, 9], updates=7039, batch=32)
-    fake_run(runs, "mobilenet_equal_time__0", "mobilenet", [0, 0, 0, 1], updates=342, batch=32)
+    # (killed before its last process recorded its training time)
+    fake_run(runs, "mobilenet_equal_time__0", "mobilenet", [0, 0, 0, 1], updates=342, batch=32, seconds=0.0)
     # a recipe of scripts/confirm.sh gets its whole-corridor bars, each met or missed by how much
     fake_run(runs, "stm_paper__0", "stm", [9, 9, 9, 0])
     run_report("--collect", runs, "--study", study, "--out", out, "--img", img, "-d0")
     text = out.read_text()
     assert "Ordering by Eq. 2 IQM on the train corridor: mobilenet_paper_budget (100.0%) > stm" in text
     assert "the paper's order stm > single > mobilenet_paper_budget does not hold" in text
+    assert "| mobilenet_equal_time__0 | mobilenet | 1000 | 342 x 32 | not recorded | 100 |" in text
+    assert "| mobilenet_equal_time | 1 | 1000 | 342 x 32 | 100 | not recorded |" in text
+    assert "| mobilenet__0 | mobilenet | 1000 | 150 x 32 | 1.0 min |" in text
     assert "- MobileNetV2 at the default stm run's compute (mobilenet_equal_time, 342 TD3 updates at batch 32)" in text
     paper = next(line for line in text.splitlines() if line.startswith("- stm_paper (bars of the paper protocol)"))
     assert "1 seed(s); the bars ask for 3: train corridor Eq. 2 IQM 97.2% (bar 86.4%: met)" in paper

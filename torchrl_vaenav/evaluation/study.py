@@ -307,15 +307,22 @@ def summary_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
 
 
 def budget(run: StudyRun) -> dict:
-    """What a run was trained with: env frames, TD3 updates and their batch size, VAE updates, minutes."""
+    """What a run was trained with: env frames, TD3 updates and their batch size, VAE updates, minutes (None where
+    the run's record holds no training time: runs whose last process was killed before writing it)."""
     c = run.summary.get("counters", {})
+    seconds = c.get("train_seconds")
     return {
         "frames": c.get("frames"),
         "td3_updates": c.get("td3_updates"),
         "batch_size": run.config.get("replay_buffer", {}).get("batch_size"),
         "vae_updates": c.get("vae_updates"),
-        "minutes": c.get("train_seconds", 0.0) / 60,
+        "minutes": seconds / 60 if seconds else None,
     }
+
+
+def minutes_label(minutes: float | None) -> str:
+    """``"24.6"``, or ``"not recorded"``."""
+    return "not recorded" if minutes is None else f"{minutes:.1f}"
 
 
 def budget_label(run: StudyRun) -> str:
@@ -345,12 +352,13 @@ def budget_table(groups: dict[str, list[StudyRun]], family: str = "train") -> li
         cell = {key: _distinct(budgets, key) for key in ("frames", "td3_updates", "batch_size", "vae_updates")}
         dist = seed_aggregate([s["average_distance_m"] for _, s in rows])
         rate = seed_aggregate([s["average_avoidance_rate"] for _, s in rows])
-        minutes = float(np.median([b["minutes"] for b in budgets]))
+        recorded = [b["minutes"] for b in budgets if b["minutes"] is not None]
+        minutes = float(np.median(recorded)) if recorded else None
         machines = "; ".join(sorted({r.hardware for r, _ in rows}))
         lines.append(
             f"| {group} | {len(rows)} | {cell['frames']} | {cell['td3_updates']} x {cell['batch_size']} "
             f"| {cell['vae_updates']} "
-            f"| {minutes:.1f} | {machines} | {dist.iqm.point:.1f} | {100 * rate.iqm.point:.1f}% |"
+            f"| {minutes_label(minutes)} | {machines} | {dist.iqm.point:.1f} | {100 * rate.iqm.point:.1f}% |"
         )
     return lines
 
