@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--beta", type=float, default=1.0, help="weight of the KL term")
-    parser.add_argument("--layout", default="train", help="train, rearranged, random or ids like 7-5-8")
+    parser.add_argument("--layout", default="train", help="train, rearranged, random, shuffled or ids like 7-5-8")
     parser.add_argument("--action-noise", type=float, default=0.5, help="std of the noise on the scripted flights")
     parser.add_argument(
         "--poses",
@@ -74,10 +74,11 @@ def main(argv: list[str] | None = None) -> int:
         writer.writerows(
             [i, loss, err] for i, (loss, err) in enumerate(zip(result.losses, result.depth_errors_m, strict=True))
         )
+    options = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out")
     lines = [
         f"Depth error per obstacle on {sum(v['frames'] for v in after.values())} held-out frames "
         f"(next obstacle within 4 m), after {args.updates} updates on {args.frames} frames "
-        f"(`python recipes/fit_vae.py --frames {args.frames} --updates {args.updates} --poses {args.poses}`):",
+        f"(`python recipes/fit_vae.py {options}`):",
         "",
         "| obstacle | frames | depth error before (m) | depth error after (m) |",
         "|---|---|---|---|",

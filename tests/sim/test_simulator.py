@@ -269,6 +269,27 @@ def test_frames_are_finite_everywhere(make_sim):
         assert np.isfinite(obs.depth).all()
 
 
+def test_a_camera_in_the_plane_of_a_spheres_equator_sees_finite_depth():
+    """TinyRenderer divides by zero for vertices in the camera's plane (NaN in the z-buffer); such a frame is
+    rendered again from 1 mm behind. The pose: a noisy scripted flight of the rearranged corridor, at x = 3.0 m
+    beside O7's sphere (equator at x = 3.0 m, first there), 0.3 m from its surface."""
+    sim = CorridorSim(layout="rearranged", seed=123)  # the full-size camera: the one that shows the artefact
+    try:
+        (o7,) = (o for o in sim.layout.obstacles if o.id == 7)
+        assert o7.x == 3.0 and o7.spec.sphere is not None
+        pose = np.array([3.0, -1.30502214, 2.65531559])
+        _, zbuf, _ = sim._camera._render_from(pose, False)
+        artefact = ~np.isfinite(zbuf)
+        assert artefact.sum() > 100, "the renderer no longer shows the artefact: this test checks nothing"
+        depth = sim.render_camera(pose)[1]
+        assert np.isfinite(depth).all()
+        # where the artefact was, the depth matches a render from 1 cm behind (no vertex in that plane)
+        behind = sim.render_camera(pose - [0.01, 0.0, 0.0])[1]
+        assert np.median(np.abs(depth - behind)[artefact]) < 0.02
+    finally:
+        sim.close()
+
+
 def test_success_passes_every_obstacle_even_a_deep_last_one(make_sim):
     sim = make_sim(layout=[1, 2, 3, 4, 5, 6, 8, 9, 7], start_jitter=0.0)  # O7 (2 m deep) last
     policy = ReferencePolicy()

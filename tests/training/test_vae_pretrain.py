@@ -69,6 +69,11 @@ def test_fit_vae_recipe(tmp_path):
     assert "| obstacle | frames | depth error before (m) | depth error after (m) |" in out.stdout
     for name in ("vae.pt", "depth_by_obstacle.png", "depth_by_obstacle.md", "losses.csv"):
         assert (tmp_path / name).exists(), name
+    # the table names the whole command that made it, defaults included
+    assert "--frames 64 --updates 3 --batch-size 8 --lr " in (tmp_path / "depth_by_obstacle.md").read_text()
+    assert (
+        "--layout train --action-noise 0.5 --poses flights --seed 0`" in (tmp_path / "depth_by_obstacle.md").read_text()
+    )
     assert isinstance(load_vae(tmp_path / "vae.pt"), ConvVAE)
 
 

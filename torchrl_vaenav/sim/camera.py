@@ -4,6 +4,11 @@ The camera sits at the UAV's centre (the UAV has no visual shape, so it never se
 along +x with z up. RGB comes straight from the renderer; metric depth is linearised from the
 z-buffer, ``z = far * near / (far - (far - near) * d)``, i.e. distance along the optical axis (m),
 clipped to ``far``.
+
+TinyRenderer writes NaN into the z-buffer where a mesh has vertices in the camera's own plane (the camera at
+x = 3.0 m beside a sphere whose equator lies at x = 3.0 m: the perspective divide by a zero depth). Such a frame
+is rendered again from :data:`NUDGE_M` behind (then twice that), which no flight can tell apart; depth that stays
+non-finite after that is set to ``near``.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ LIGHT = {
     "lightSpecularCoeff": 0.9,
 }
 CHASE_SIZE = (320, 240)  # pixels
+NUDGE_M = 1e-3  # how far behind a frame with a non-finite z-buffer is rendered again (m)
 
 
 class Camera:
@@ -50,6 +56,17 @@ class Camera:
             ``(rgb [H, W, 3] uint8, depth [H, W] float32 in m, seg [H, W] int32 or None)``.
         """
         x, y, z = position
+        for back in (0.0, NUDGE_M, 2 * NUDGE_M):
+            rgba, zbuf, seg = self._render_from((x - back, y, z), segmentation)
+            if np.isfinite(zbuf).all():
+                break
+        depth = self.far * self.near / (self.far - (self.far - self.near) * zbuf)
+        np.minimum(depth, self.far, out=depth)
+        np.nan_to_num(depth, copy=False, nan=self.near)
+        return rgba[..., :3].copy(), depth, seg
+
+    def _render_from(self, eye, segmentation: bool):
+        x, y, z = eye
         view = p.computeViewMatrix((x, y, z), (x + 1.0, y, z), (0, 0, 1), physicsClientId=self.client)
         flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK
         _, _, rgba, zbuf, seg = p.getCameraImage(
@@ -64,10 +81,8 @@ class Camera:
         )
         rgba = np.asarray(rgba, dtype=np.uint8).reshape(self.height, self.width, 4)
         zbuf = np.asarray(zbuf, dtype=np.float32).reshape(self.height, self.width)
-        depth = self.far * self.near / (self.far - (self.far - self.near) * zbuf)
-        np.minimum(depth, self.far, out=depth)
         seg_out = np.asarray(seg, dtype=np.int32).reshape(self.height, self.width) if segmentation else None
-        return rgba[..., :3].copy(), depth, seg_out
+        return rgba, zbuf, seg_out
 
 
 def render_view(
