@@ -2,6 +2,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -45,6 +47,26 @@ def test_bench_cli_rejects_bad_values():
         text=True,
     )
     assert batch.returncode == 2 and "--init >= the TD3 batch (256)" in batch.stderr
+    model = subprocess.run(
+        [sys.executable, "-m", "torchrl_vaenav.bench", "update", "--model", "resnet"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert (
+        model.returncode == 2 and "--model must be one of ['single', 'continuous', 'stm', 'mobilenet']" in model.stderr
+    )
+
+
+@pytest.mark.parametrize("model", ["single", "stm"])
+def test_bench_update_times_the_td3_update_and_its_parts(model):
+    from torchrl_vaenav.bench.update import run
+
+    out = run(model=model, batch=16, iters=1, repeats=1)
+    assert out["model"] == model and out["batch_size"] == 16
+    parts = ["ms_per_td3_update", "ms_value_loss_forward", "ms_value_loss_with_backward", "us_per_small_op"]
+    assert all(out[k] > 0 for k in parts)
+    assert ("ms_lstm_front_with_backward" in out) == (model == "stm")
 
 
 def test_env_soak_figure(tmp_path):

@@ -1,4 +1,4 @@
-"""``python -m torchrl_vaenav.bench {env,vae,train,collect,pilot} ...``: benchmarks that print JSON."""
+"""``python -m torchrl_vaenav.bench {env,vae,train,update,collect,pilot} ...``: benchmarks that print JSON."""
 
 from __future__ import annotations
 
@@ -34,6 +34,12 @@ def main(argv: list[str] | None = None) -> None:
         "commit), alternating with this one, each run in a fresh process; prints both and their ratio",
     )
     tr.add_argument("--repeats", type=int, default=3, help="with --ref: runs of each (the median is compared)")
+    up = sub.add_parser("update", help="the TD3 update alone on a synthetic batch, and its parts")
+    up.add_argument("--model", default="stm", help="single, continuous, stm or mobilenet")
+    up.add_argument("--batch-size", type=int, default=None, help="TD3 batch (default: replay_buffer.batch_size)")
+    up.add_argument("--threads", type=int, default=1, help="torch threads")
+    up.add_argument("--iters", type=int, default=40, help="calls per timed repeat")
+    up.add_argument("--repeats", type=int, default=5, help="timed repeats per figure (the median is printed)")
     co = sub.add_parser("collect", help="collection frames/s: 1 env, N batched envs (encode in main/worker), Ray")
     co.add_argument("--model", default="stm", help="single, continuous, stm or mobilenet")
     co.add_argument("--frames", type=int, default=1000, help="frames timed per measurement (after one warm-up batch)")
@@ -90,6 +96,20 @@ def main(argv: list[str] | None = None) -> None:
             result = compare(args.ref, repeats=args.repeats, **options)
         else:
             result = run(**options)
+    elif args.what == "update":
+        from torchrl_vaenav.bench.update import run
+        from torchrl_vaenav.config import TrainConfig
+        from torchrl_vaenav.models import MODELS
+
+        batch = TrainConfig().replay_buffer.batch_size if args.batch_size is None else args.batch_size
+        if args.model not in MODELS:
+            parser.error(f"--model must be one of {list(MODELS)}, got {args.model!r}")
+        if min(batch, args.threads, args.iters, args.repeats) < 1:
+            parser.error(
+                f"--batch-size, --threads, --iters and --repeats must be at least 1, got {batch}, {args.threads}, "
+                f"{args.iters}, {args.repeats}"
+            )
+        result = run(model=args.model, batch=batch, threads=args.threads, iters=args.iters, repeats=args.repeats)
     elif args.what == "collect":
         from torchrl_vaenav.bench.collect import run
 
