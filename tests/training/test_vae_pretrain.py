@@ -75,6 +75,32 @@ def test_fit_vae_recipe(tmp_path):
         "--layout train --action-noise 0.5 --poses flights --seed 0`" in (tmp_path / "depth_by_obstacle.md").read_text()
     )
     assert isinstance(load_vae(tmp_path / "vae.pt"), ConvVAE)
+    # recipes/vae_depth.py scores it (and compares it with others) on shared held-out frames
+    table = tmp_path / "depth.md"
+    args = [str(tmp_path / "vae.pt"), "--frames", "24", "--layouts", "train", "--out", str(table)]
+    depth = subprocess.run(
+        [sys.executable, "recipes/vae_depth.py", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert depth.returncode == 0, depth.stderr
+    row = next(line for line in table.read_text().splitlines() if line.startswith("| train |"))
+    assert row.startswith(f"| train | {tmp_path / 'vae.pt'} | ") and row.endswith("(24) |")
+    for bad, message in (
+        (["--layouts", "maze"], "--layouts: unknown layout 'maze'"),
+        (["--frames", "0"], "--frames must be at least 1"),
+        ([str(tmp_path / "losses.csv")], "losses.csv: checkpoint"),
+    ):
+        out = subprocess.run(
+            [sys.executable, "recipes/vae_depth.py", str(tmp_path / "vae.pt"), *bad],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert out.returncode == 2 and message in out.stderr, (bad, out.stderr)
 
 
 def test_fit_vae_recipe_rejects_bad_input(tmp_path):

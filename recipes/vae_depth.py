@@ -1,0 +1,92 @@
+"""Compare VAEs by their depth error per obstacle, on the same held-out frames of each corridor.
+
+    python recipes/vae_depth.py results/vae_spread/vae.pt results/vae_shuffled/vae.pt
+    python recipes/vae_depth.py A.pt B.pt --layouts train rearranged --frames 600 --seed 123 --out table.md
+
+The frames come from noisy scripted flights (``collect_frames``: the views a pilot meets), rendered once per
+corridor and shared by every VAE; the error is the mean absolute depth error (m) of the frames whose next
+obstacle lies within 4 m, per obstacle, and over all of them. Prints a Markdown table (and writes it to --out).
+A training checkpoint holds its VAE too: pass ``runs/.../latest.pt`` to score the VAE a run trained.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import torch
+
+from torchrl_vaenav.agent_io import CHECKPOINT_KIND
+from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, load_vae, write_text_atomic
+from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle
+from torchrl_vaenav.models import ConvVAE
+from torchrl_vaenav.sim.layouts import parse_order
+from torchrl_vaenav.training import collect_frames
+
+
+def _load(path: Path) -> ConvVAE:
+    """The VAE of a ``vae.pt`` (``recipes/fit_vae.py``) or of a training checkpoint."""
+    try:
+        return load_vae(path)
+    except CheckpointError as not_a_vae:
+        try:
+            data = load_checkpoint(path, kind=CHECKPOINT_KIND)
+        except CheckpointError:
+            raise not_a_vae from None
+    if "vae" not in data:
+        raise ValueError(f"the {data['config']['model']['name']} checkpoint holds no VAE")
+    vae = ConvVAE(**data["vae_hparams"])
+    vae.load_state_dict(data["vae"])
+    return vae
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("vaes", nargs="+", type=Path, help="vae.pt files or training checkpoints")
+    parser.add_argument("--layouts", nargs="+", default=["train", "rearranged"], help="corridors to render")
+    parser.add_argument("--frames", type=int, default=600, help="frames per corridor")
+    parser.add_argument("--seed", type=int, default=123, help="seed of the scripted flights' noise")
+    parser.add_argument("--out", type=Path, default=None, help="also write the table here (.md)")
+    args = parser.parse_args(argv)
+    if args.frames < 1:
+        parser.error(f"--frames must be at least 1, got {args.frames}")
+    for layout in args.layouts:
+        try:
+            parse_order(layout)
+        except ValueError as err:
+            parser.error(f"--layouts: {err}")
+    for path in args.vaes:
+        if not path.is_file():
+            parser.error(f"{path} is not a file")
+    vaes = {}
+    for path in args.vaes:
+        try:
+            vaes[str(path)] = _load(path).eval()
+        except (CheckpointError, ValueError) as err:
+            parser.error(f"{path}: {err}")
+    lines = [
+        f"Depth error (m) per obstacle, frames of noisy scripted flights whose next obstacle lies within 4 m "
+        f"(`python recipes/vae_depth.py {' '.join(sys.argv[1:] if argv is None else argv)}`):",
+        "",
+        "| corridor | VAE | " + " | ".join(f"O{i}" for i in range(1, 10)) + " | all (frames) |",
+        "|---|---|" + "---|" * 10,
+    ]
+    for layout in args.layouts:
+        frames = collect_frames(args.frames, layout=layout, seed=args.seed, progress=False)
+        for name, vae in vaes.items():
+            with torch.no_grad():
+                errors = depth_error_by_obstacle(vae, frames)
+            cells = [f"{errors[i]['depth_error_m']:.2f}" if i in errors else "-" for i in range(1, 10)]
+            count = sum(e["frames"] for e in errors.values())
+            mean = sum(e["depth_error_m"] * e["frames"] for e in errors.values()) / max(count, 1)
+            lines.append(f"| {layout} | {name} | " + " | ".join(cells) + f" | {mean:.3f} ({count}) |")
+    text = "\n".join(lines) + "\n"
+    print(text, end="")
+    if args.out is not None:
+        write_text_atomic(args.out, text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
