@@ -152,7 +152,7 @@ def test_report_recipe_end_to_end(tmp_path):
     text = out.read_text()
     assert "Ordering by Eq. 2 IQM on the train corridor: mobilenet_paper_budget (100.0%) > stm" in text
     assert "the paper's order stm > single > mobilenet_paper_budget does not hold" in text
-    assert "| mobilenet_equal_time__0 | mobilenet | 1000 | 342 x 32 | not recorded | 100 |" in text
+    assert "| mobilenet_equal_time__0 | mobilenet | 1000 | 342 x 32 | not recorded | not counted |" in text
     assert "| mobilenet_equal_time | 1 | 1000 | 342 x 32 | 100 | not recorded |" in text
     assert "| mobilenet__0 | mobilenet | 1000 | 150 x 32 | 1.0 min |" in text
     assert "- MobileNetV2 at the default stm run's compute (mobilenet_equal_time, 342 TD3 updates at batch 32)" in text
