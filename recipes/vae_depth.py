@@ -35,9 +35,12 @@ def _load(path: Path) -> ConvVAE:
         except CheckpointError:
             raise not_a_vae from None
     if "vae" not in data:
-        raise ValueError(f"the {data['config']['model']['name']} checkpoint holds no VAE")
-    vae = ConvVAE(**data["vae_hparams"])
-    vae.load_state_dict(data["vae"])
+        raise ValueError(f"the {data.get('model', '?')} checkpoint holds no VAE")
+    try:
+        vae = ConvVAE(**data["vae_hparams"])
+        vae.load_state_dict(data["vae"])
+    except (KeyError, TypeError, RuntimeError, ValueError) as err:
+        raise CheckpointError(f"its VAE does not fit a ConvVAE: {err}") from None
     return vae
 
 
