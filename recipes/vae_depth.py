@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 from torchrl_vaenav.agent_io import CHECKPOINT_KIND
-from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, load_vae, write_text_atomic
+from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, load_vae, vae_from_state, write_text_atomic
 from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle
 from torchrl_vaenav.models import ConvVAE
 from torchrl_vaenav.sim.layouts import parse_order
@@ -36,12 +36,7 @@ def _load(path: Path) -> ConvVAE:
             raise not_a_vae from None
     if "vae" not in data:
         raise ValueError(f"the {data.get('model', '?')} checkpoint holds no VAE")
-    try:
-        vae = ConvVAE(**data["vae_hparams"])
-        vae.load_state_dict(data["vae"])
-    except (KeyError, TypeError, RuntimeError, ValueError) as err:
-        raise CheckpointError(f"its VAE does not fit a ConvVAE: {err}") from None
-    return vae
+    return vae_from_state(data, "vae_hparams", "vae", source=path)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -208,12 +208,22 @@ def save_vae(path: str | os.PathLike, vae) -> Path:
 
 def load_vae(path: str | os.PathLike):
     """Rebuild a :class:`~torchrl_vaenav.models.ConvVAE` saved by :func:`save_vae`."""
+    data = load_checkpoint(path, kind="vae")
+    return vae_from_state(data, "hparams", "state_dict", source=path)
+
+
+def vae_from_state(data: dict, hparams_key: str, weights_key: str, *, source) -> torch.nn.Module:
+    """A :class:`~torchrl_vaenav.models.ConvVAE` from ``data[hparams_key]`` (its widths) and ``data[weights_key]``
+    (a ``vae.pt``'s ``hparams`` / ``state_dict``, or a training checkpoint's ``vae_hparams`` / ``vae``).
+
+    Raises:
+        CheckpointError: the entries are missing or do not fit a ConvVAE (naming ``source``).
+    """
     from torchrl_vaenav.models import ConvVAE
 
-    data = load_checkpoint(path, kind="vae")
     try:
-        vae = ConvVAE(**data["hparams"])
-        vae.load_state_dict(data["state_dict"])
+        vae = ConvVAE(**data[hparams_key])
+        vae.load_state_dict(data[weights_key])
     except (KeyError, TypeError, RuntimeError, ValueError) as err:
-        raise CheckpointError(f"checkpoint {path} does not match a ConvVAE: {err}") from None
+        raise CheckpointError(f"checkpoint {source} does not match a ConvVAE: {err}") from None
     return vae
