@@ -7,8 +7,8 @@
 #
 # Runs land in runs/screens/stm_s10k[_<lever>]__<seed>; `python recipes/report.py --collect runs/screens
 # --study results/screens --out docs/screens.md --img docs/img/screens` reports them.
-# SCREENS picks levers (default: all but bestshuf and papershufvae, in the order below). The frozen-VAE levers use
-# the committed results/vae_spread/vae.pt (python recipes/fit_vae.py --poses spread --out results/vae_spread
+# SCREENS picks levers (default: all but bestshuf, bestlate and papershufvae, in the order below). The frozen-VAE
+# levers use the committed results/vae_spread/vae.pt (python recipes/fit_vae.py --poses spread --out results/vae_spread
 # remakes it), papershufvae results/vae_shuffled/vae.pt (the same with --layout shuffled: poses over corridors of
 # every obstacle order); each waits for its VAE if it is being remade.
 set -euo pipefail
@@ -29,6 +29,8 @@ declare -A LEVER=(
     [best]="env.start_spread=0.5 env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
     # best on a fresh obstacle order at every reset, appearance fixed (env.layout=shuffled): for the rearranged corridor
     [bestshuf]="env.start_spread=0.5 env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3 env.layout=shuffled"
+    # best with spread starts weighted toward the late slots (8 times as many before O9 as before O2): for O9
+    [bestlate]="env.start_spread=0.5 env.start_weights=[1,2,3,4,5,6,7,8] env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
     # paper with a VAE that has seen every obstacle order (the agent still trains on the train corridor only)
     [papershufvae]="env.finish=truncate vae.init=$VAE_SHUFFLED vae.train=false optim.n_steps=3"
 )

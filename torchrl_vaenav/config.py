@@ -14,7 +14,7 @@ from pathlib import Path
 import torch
 
 from torchrl_vaenav.models.factory import MODELS
-from torchrl_vaenav.sim.config import FINISHES
+from torchrl_vaenav.sim.config import FINISHES, SimConfig
 from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, parse_order
 
 EXPLORATIONS = ("gaussian", "ou")
@@ -39,6 +39,9 @@ class EnvConfig:
     # share of *training* flights (in [0, 1]) that start in the gap before a random obstacle slot instead of at
     # the start line; test flights always start at the start line. 0 is the paper's single starting point
     start_spread: float = 0.0
+    # relative weights of the slots a spread start picks, one per slot 2..9 (the gap before O2, ..., before the
+    # last obstacle), e.g. env.start_weights=[1,2,3,4,5,6,7,8]; null picks them uniformly. Needs start_spread > 0
+    start_weights: list[float] | None = None
     # reaching the finish: terminal (the paper) or truncate (TD targets bootstrap beyond the finish; the end
     # wall moves out of the camera's range), for training and test flights alike
     finish: str = "terminal"
@@ -286,6 +289,14 @@ def _validate_env(env: EnvConfig) -> None:
     _positive("env.start_spread", env.start_spread, allow_zero=True)
     if env.start_spread > 1:
         raise ValueError(f"env.start_spread must be a share in [0, 1], got {env.start_spread!r}")
+    if env.start_weights is not None:
+        weights = tuple(env.start_weights)
+        if env.start_spread == 0:
+            raise ValueError(f"env.start_weights={list(weights)} weights spread starts; set env.start_spread > 0")
+        try:  # the simulator's own check, against the layout's number of slots
+            SimConfig(layout=env.layout, start_spread=env.start_spread, start_weights=weights)
+        except ValueError as err:
+            raise ValueError(f"env.start_weights: {err}") from None
     _choice("env.finish", env.finish, FINISHES)
     _positive("env.train_share", env.train_share, allow_zero=True)
     if env.train_share > 1:

@@ -49,6 +49,40 @@ def test_spread_share_and_the_default_start_line(make_sim):
         assert a.position[0] == 0.0 and np.array_equal(a.position, b.position)
 
 
+def test_start_weights_pick_the_slots(make_sim):
+    """Weighted spread starts land only in weighted slots, in proportion; None keeps the uniform draw's sequence."""
+    weights = (0, 0, 0, 0, 0, 0, 1, 3)  # the gaps before O8 and O9 only
+    sim = make_sim(seed=2, start_spread=1.0, start_weights=weights)
+    obstacles = sim.layout.obstacles
+    gap = {round(0.5 * (a.x1 + b.x0), 6): slot for slot, (a, b) in enumerate(itertools.pairwise(obstacles), 1)}
+    counts = {7: 0, 8: 0}
+    for _ in range(200):
+        sim.reset()
+        counts[gap[round(sim.position[0], 6)]] += 1
+    assert 120 <= counts[8] <= 180, f"{counts}: about 3 of 4 starts before the last obstacle"
+    a, b = make_sim(seed=4, start_spread=1.0), make_sim(seed=4, start_spread=1.0, start_weights=None)
+    for _ in range(5):
+        a.reset(), b.reset()
+        assert np.array_equal(a.position, b.position)
+
+
+@pytest.mark.parametrize(
+    ("layout", "weights", "match"),
+    [
+        ("train", (1,) * 7, "start_weights for layout 'train' got .*; accepted: None, or 8 non-negative"),
+        ("3-5-9", (1, 1, 1), "accepted: None, or 2 non-negative finite weights \\(slots 2..3\\)"),
+        ("train", (1,) * 7 + (-1,), "start_weights must be a tuple of numbers"),
+        ("train", (0,) * 8, "with a positive sum"),
+        ("train", [1] * 8, "must be a tuple of numbers, got \\[1,"),
+    ],
+)
+def test_bad_start_weights(layout, weights, match):
+    with pytest.raises(ValueError, match=match):
+        SimConfig(layout=layout, start_spread=0.5, start_weights=weights)
+    with pytest.raises(ValueError, match="weights spread starts, but start_spread is 0"):
+        SimConfig(start_weights=(1,) * 8)
+
+
 def test_finish_truncates_and_moves_the_end_wall():
     terminal, truncate = CorridorSim(seed=0), CorridorSim(seed=0, finish="truncate")
     try:

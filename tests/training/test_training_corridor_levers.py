@@ -122,6 +122,23 @@ def test_only_training_envs_spread_their_starts(tmp_path):
         trainer.close()
 
 
+def test_only_training_envs_weight_their_starts(tmp_path):
+    weights = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
+    trainer = Trainer(smoke(tmp_path, "single", **{"env.start_spread": 0.5, "env.start_weights": weights}))
+    try:
+        assert trainer.env.base_env.config.start_weights == tuple(weights)
+        trainer.evaluate(1)
+        assert trainer.eval_env.base_env.config.start_weights is None
+    finally:
+        trainer.close()
+
+
+def test_start_weights_match_the_layout(tmp_path):
+    cfg = smoke(tmp_path, **{"env.start_spread": 0.5, "env.start_weights": [1.0] * 7})
+    with pytest.raises(ValueError, match="env.start_weights: start_weights for layout 'train' got"):
+        validate(cfg)
+
+
 def test_only_training_envs_mix_in_the_train_corridor(tmp_path):
     trainer = Trainer(smoke(tmp_path, "single", **{"env.layout": "shuffled", "env.train_share": 0.5}))
     try:
@@ -141,6 +158,7 @@ def test_only_training_envs_mix_in_the_train_corridor(tmp_path):
         ("env.start_spread", 2.0, "env.start_spread must be a share in \\[0, 1\\]"),
         ("env.train_share", 1.5, "env.train_share must be a share in \\[0, 1\\]"),
         ("env.train_share", 0.5, "env.layout must be one of \\['random', 'shuffled'\\], got 'train'"),
+        ("env.start_weights", [1.0] * 8, "env.start_weights=\\[1.0, .*\\] weights spread starts; set env.start_spread"),
         ("env.finish", "bonus", "env.finish: unknown 'bonus'; accepted: \\['terminal', 'truncate'\\]"),
         ("optim.n_steps", 0, "optim.n_steps must be a finite integer > 0"),
     ],

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from torchrl_vaenav.sim.geometry import CORRIDOR_LENGTH
+from torchrl_vaenav.sim.geometry import CORRIDOR_LENGTH, MAX_OBSTACLES
 from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, LayoutSpec, parse_order
 
 RENDERERS = ("tiny", "egl")
@@ -48,6 +48,10 @@ class SimConfig:
         start_spread: share of flights, in [0, 1], that start in the gap just before a random obstacle
             slot 2..n (a uniform draw of y and z across the corridor) instead of at the start line. 0 (the
             paper's single starting point) by default; for training only.
+        start_weights: relative weights of the slots a spread start picks, one per slot 2..n (the gap before
+            the second obstacle, ..., before the last), non-negative with a positive sum; ``None`` (the default)
+            picks them uniformly. ``(1, 2, ..., 8)`` on a 9-obstacle corridor starts 8 times as many spread
+            flights before the last obstacle as before the second. Needs ``start_spread > 0``.
         finish: what reaching the end of the corridor does: ``"terminal"`` (the paper: the episode
             terminates) or ``"truncate"`` (the episode is truncated, so a TD target bootstraps from the
             value beyond the finish, and the end wall stands ``far`` + 1 m beyond the finish line, out of
@@ -76,6 +80,7 @@ class SimConfig:
     max_steps: int | None = None
     renderer: str = "tiny"
     start_spread: float = 0.0
+    start_weights: tuple[float, ...] | None = None
     finish: str = "terminal"
     train_share: float = 0.0
     _order: object = field(init=False, repr=False, compare=False, default=None)
@@ -107,6 +112,7 @@ class SimConfig:
             raise ValueError(f"max_steps must be a positive integer or None, got {self.max_steps!r}")
         if not isinstance(self.start_spread, int | float) or not 0 <= self.start_spread <= 1:
             raise ValueError(f"start_spread must be a share in [0, 1], got {self.start_spread!r}")
+        self._check_start_weights()
         if not isinstance(self.train_share, int | float) or not 0 <= self.train_share <= 1:
             raise ValueError(f"train_share must be a share in [0, 1], got {self.train_share!r}")
         if self.train_share > 0 and (self._order not in DRAWN_LAYOUTS or self.layout_seed is not None):
@@ -118,6 +124,21 @@ class SimConfig:
             raise ValueError(f"finish must be one of {list(FINISHES)}, got {self.finish!r}")
         if self.renderer not in RENDERERS:
             raise ValueError(f"renderer must be one of {list(RENDERERS)}, got {self.renderer!r}")
+
+    def _check_start_weights(self) -> None:
+        weights = self.start_weights
+        if weights is None:
+            return
+        slots = MAX_OBSTACLES - 1 if isinstance(self._order, str) else len(self._order) - 1
+        accepted = f"accepted: None, or {slots} non-negative finite weights (slots 2..{slots + 1}) with a positive sum"
+        if not isinstance(weights, tuple) or not all(
+            isinstance(w, int | float) and not isinstance(w, bool) and math.isfinite(w) and w >= 0 for w in weights
+        ):
+            raise ValueError(f"start_weights must be a tuple of numbers, got {weights!r}; {accepted}")
+        if len(weights) != slots or sum(weights) <= 0:
+            raise ValueError(f"start_weights for layout {self.layout!r} got {weights!r}; {accepted}")
+        if self.start_spread == 0:
+            raise ValueError(f"start_weights={weights!r} weights spread starts, but start_spread is 0")
 
     @property
     def dt(self) -> float:

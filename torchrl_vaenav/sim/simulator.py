@@ -173,7 +173,8 @@ class CorridorSim:
     # ----------------------------------------------------------------------------------- episode
     def reset(self, *, seed: int | None = None) -> Observation:
         """Start a flight at the start line with a seeded jitter of the start point (or, for a share
-        ``start_spread`` of flights, in the gap before a random obstacle slot)."""
+        ``start_spread`` of flights, in the gap before a random obstacle slot, drawn uniformly or by
+        ``start_weights``)."""
         self._check_open()
         if seed is not None:
             self.seed(seed)
@@ -203,7 +204,12 @@ class CorridorSim:
         obstacles = self.layout.obstacles
         # the draw is made only when spreading, so start_spread=0 keeps the generator's sequence as it was
         if cfg.start_spread > 0 and len(obstacles) > 1 and rng.uniform() < cfg.start_spread:
-            slot = int(rng.integers(1, len(obstacles)))
+            weights = cfg.start_weights
+            if weights is None:
+                slot = int(rng.integers(1, len(obstacles)))
+            else:  # one weight per slot 2..n (validated by SimConfig against the layout's length)
+                p = np.asarray(weights, dtype=float)
+                slot = 1 + int(rng.choice(len(p), p=p / p.sum()))
             x = 0.5 * (obstacles[slot - 1].x1 + obstacles[slot].x0)  # mid-gap: no obstacle there
             margin = cfg.uav_radius + 0.3
             y = rng.uniform(-HALF_WIDTH + margin, HALF_WIDTH - margin)
