@@ -151,16 +151,18 @@ class RecipeBar:
     rearranged_rate: float  # Eq. 2 on the rearranged corridor
     rearranged_strictly: bool  # "more than" (the paper protocol) rather than "at least"
     o9_passes: bool  # O9 passed in some train-corridor test flights
+    randomised: bool = False  # trained with randomisation: held to RANDOM_BAR where flown on held-out random corridors
 
 
 _BEST = RecipeBar("project's best recipe", 0.95, 32.0, 0.85, False, False)
+_BEST_RANDOMISED = RecipeBar("project's best recipe", 0.95, 32.0, 0.85, False, False, randomised=True)
 RECIPE_BARS = {
     "stm_paper": RecipeBar(
         "paper protocol", PAPER_TRAIN["stm"][1], PAPER_TRAIN["stm"][0], PAPER_REARRANGED_STM_RATE, True, True
     ),
     "stm_best": _BEST,
-    "stm_shuffled": _BEST,
-    "stm_mixed": _BEST,
+    "stm_shuffled": _BEST_RANDOMISED,
+    "stm_mixed": _BEST_RANDOMISED,
 }
 RANDOM_BAR = 0.80  # Eq. 2 on held-out random corridors, trained with randomisation (stm_random)
 SEEDS_ASKED = 3
@@ -197,6 +199,14 @@ def _recipe_bars(groups) -> list[str]:
             parts.append(
                 f"rearranged corridor Eq. 2 IQM {100 * r:.1f}% (bar {'more than' if strictly else 'at least'} "
                 f"{100 * bar.rearranged_rate:.0f}%: {_verdict(r, bar.rearranged_rate, strictly=strictly)})"
+            )
+        held_out = _rate(groups, group, "random") if bar.randomised else None
+        if held_out:
+            r, d = held_out[0].iqm.point, held_out[1].iqm.point
+            parts.append(
+                f"held-out random corridors Eq. 2 IQM {100 * r:.1f}% over {held_out[0].seeds} seed(s) (bar "
+                f"{100 * RANDOM_BAR:.0f}%, trained with randomisation: {_verdict(r, RANDOM_BAR)}), distance IQM "
+                f"{d:.1f} m"
             )
         seeds = max(x[0].seeds for x in (train, rearranged) if x)
         asked = "" if seeds >= SEEDS_ASKED else f"; the bars ask for {SEEDS_ASKED}"

@@ -40,6 +40,7 @@ BAD = [  # (field, value, message)
     ("env.max_steps", 2.5, f"env.max_steps {OPTIONAL}, got 2.5"),
     ("env.start_spread", -0.5, f"env.start_spread {NUMBER} >= 0, got -0.5"),
     ("env.start_spread", 1.5, r"env\.start_spread must be a share in \[0, 1\], got 1\.5"),
+    ("env.start_weights", 0.5, r"env\.start_weights must be null or a list of weights, one per obstacle slot 2\.\.9"),
     ("env.train_share", -0.5, f"env.train_share {NUMBER} >= 0, got -0.5"),
     ("env.train_share", 0.5, r"env\.layout must be one of \['random', 'shuffled'\], got 'train'"),
     ("env.finish", "bonus", r"env\.finish: unknown 'bonus'; accepted: \['terminal', 'truncate'\]"),

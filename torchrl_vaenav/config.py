@@ -290,6 +290,11 @@ def _validate_env(env: EnvConfig) -> None:
     if env.start_spread > 1:
         raise ValueError(f"env.start_spread must be a share in [0, 1], got {env.start_spread!r}")
     if env.start_weights is not None:
+        if not isinstance(env.start_weights, list | tuple):
+            raise ValueError(
+                f"env.start_weights must be null or a list of weights, one per obstacle slot 2..9 (e.g. "
+                f"[1,2,3,4,5,6,7,8]), got {env.start_weights!r}"
+            )
         weights = tuple(env.start_weights)
         if env.start_spread == 0:
             raise ValueError(f"env.start_weights={list(weights)} weights spread starts; set env.start_spread > 0")

@@ -148,6 +148,9 @@ def test_report_recipe_end_to_end(tmp_path):
     fake_run(runs, "mobilenet_equal_time__0", "mobilenet", [0, 0, 0, 1], updates=342, batch=32, seconds=0.0)
     # a recipe of scripts/confirm.sh gets its whole-corridor bars, each met or missed by how much
     fake_run(runs, "stm_paper__0", "stm", [9, 9, 9, 0])
+    # a recipe trained with randomisation and flown on a held-out random corridor is held to that bar too
+    shuffled = fake_run(runs, "stm_shuffled__0", "stm", [9, 9, 0, 0])
+    (shuffled / "eval" / "random-1001.records.json").write_text(records_to_json({"stm": records([9, 3, 3, 3])}))
     run_report("--collect", runs, "--study", study, "--out", out, "--img", img, "-d0")
     text = out.read_text()
     assert "Ordering by Eq. 2 IQM on the train corridor: mobilenet_paper_budget (100.0%) > stm" in text
@@ -159,7 +162,10 @@ def test_report_recipe_end_to_end(tmp_path):
     paper = next(line for line in text.splitlines() if line.startswith("- stm_paper (bars of the paper protocol)"))
     assert "1 seed(s); the bars ask for 3: train corridor Eq. 2 IQM 97.2% (bar 86.4%: met)" in paper
     assert "distance IQM 27.0 m (bar 22.6 m: met); O9 passed in 3 of 4 test flights (bar: some: met)" in paper
-    assert "rearranged corridor Eq. 2 IQM 97.2% (bar more than 70%: met)" in paper
+    assert "rearranged corridor Eq. 2 IQM 97.2% (bar more than 70%: met)" in paper and "held-out" not in paper
+    shuffled = next(line for line in text.splitlines() if line.startswith("- stm_shuffled (bars of the project's"))
+    assert "held-out random corridors Eq. 2 IQM 50.0% over 1 seed(s) (bar 80%, trained with randomisation: " in shuffled
+    assert "missed by 30.0 points), distance IQM 18.0 m" in shuffled
     missing = subprocess.run(
         [sys.executable, "recipes/report.py", "--study", tmp_path / "nothing"], cwd=ROOT, capture_output=True, text=True
     )

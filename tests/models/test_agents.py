@@ -126,10 +126,14 @@ def test_mobilenet_front_channels_last_matches_the_contiguous_format():
     out_plain = plain(pixels)
     assert out_fast.shape == (2, 3, 32)
     torch.testing.assert_close(out_fast, out_plain, rtol=1e-4, atol=1e-4)
-    # gradients, in eval mode: in training mode they are sensitive to rounding (ReLU6 clamps, the batch
-    # statistics of a small batch), and a 1e-6 change of the input moves them by up to 5% in either format
-    fast.eval(), plain.eval()
-    fast(pixels).square().sum().backward()
-    plain(pixels).square().sum().backward()
+    # gradients, in eval mode (in training mode they are sensitive to rounding: ReLU6 clamps, the batch
+    # statistics of a small batch) and in float64: the deep layers' gradients of an untrained net are sums of
+    # terms that cancel to 1e-18, where float32's different summation orders in the two formats differ by 0.1%
+    plain.load_state_dict(fast.state_dict())  # the same batch-norm statistics: the forwards above updated both
+    fast.eval().double(), plain.eval().double()
+    assert fast.net.features[0][0].weight.is_contiguous(memory_format=torch.channels_last)
+    unit = pixels.double() / 255  # float pixels in [0, 1], as the front takes them
+    fast(unit).square().sum().backward()
+    plain(unit).square().sum().backward()
     for (name, a), b in zip(fast.named_parameters(), plain.parameters(), strict=True):
-        torch.testing.assert_close(a.grad, b.grad, rtol=1e-3, atol=1e-3 * b.grad.abs().max().item(), msg=name)
+        torch.testing.assert_close(a.grad, b.grad, rtol=1e-7, atol=1e-7 * b.grad.abs().max().item(), msg=name)

@@ -124,8 +124,14 @@ def test_training_with_two_local_workers(tmp_path, encode):
 
 @pytest.fixture(scope="module")
 def ray_cluster():
+    import gc
+
     import ray  # in the dev extra: these tests run a real local cluster, they are not skipped
 
+    # ray.init forks its servers from this process: first free the cyclic garbage of the tests before (Trainers
+    # and their replay buffers), since a fork is refused when the address space it would copy exceeds the
+    # machine's memory
+    gc.collect()
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
