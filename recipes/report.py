@@ -202,9 +202,10 @@ def _recipe_bars(groups) -> list[str]:
             )
         held_out = _rate(groups, group, "random") if bar.randomised else None
         if held_out:
-            r, d = held_out[0].iqm.point, held_out[1].iqm.point
+            r, d, n = held_out[0].iqm.point, held_out[1].iqm.point, held_out[0].seeds
+            few = "" if n >= SEEDS_ASKED else f", the bar asks for {SEEDS_ASKED}"
             parts.append(
-                f"held-out random corridors Eq. 2 IQM {100 * r:.1f}% over {held_out[0].seeds} seed(s) (bar "
+                f"held-out random corridors Eq. 2 IQM {100 * r:.1f}% over {n} seed(s){few} (bar "
                 f"{100 * RANDOM_BAR:.0f}%, trained with randomisation: {_verdict(r, RANDOM_BAR)}), distance IQM "
                 f"{d:.1f} m"
             )

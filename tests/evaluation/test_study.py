@@ -164,8 +164,9 @@ def test_report_recipe_end_to_end(tmp_path):
     assert "distance IQM 27.0 m (bar 22.6 m: met); O9 passed in 3 of 4 test flights (bar: some: met)" in paper
     assert "rearranged corridor Eq. 2 IQM 97.2% (bar more than 70%: met)" in paper and "held-out" not in paper
     shuffled = next(line for line in text.splitlines() if line.startswith("- stm_shuffled (bars of the project's"))
-    assert "held-out random corridors Eq. 2 IQM 50.0% over 1 seed(s) (bar 80%, trained with randomisation: " in shuffled
-    assert "missed by 30.0 points), distance IQM 18.0 m" in shuffled
+    # Eq. 2 over the flights that reached each obstacle: 4 of 4 at O1-O3, then the one flight that went on
+    assert "held-out random corridors Eq. 2 IQM 91.7% over 1 seed(s), the bar asks for 3 (bar 80%, trained " in shuffled
+    assert "with randomisation: met), distance IQM 18.0 m" in shuffled
     missing = subprocess.run(
         [sys.executable, "recipes/report.py", "--study", tmp_path / "nothing"], cwd=ROOT, capture_output=True, text=True
     )
