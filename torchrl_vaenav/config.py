@@ -295,11 +295,8 @@ def _validate_env(env: EnvConfig) -> None:
                 f"env.start_weights must be null or a list of weights, one per obstacle slot 2..9 (e.g. "
                 f"[1,2,3,4,5,6,7,8]), got {env.start_weights!r}"
             )
-        weights = tuple(env.start_weights)
-        if env.start_spread == 0:
-            raise ValueError(f"env.start_weights={list(weights)} weights spread starts; set env.start_spread > 0")
-        try:  # the simulator's own check, against the layout's number of slots
-            SimConfig(layout=env.layout, start_spread=env.start_spread, start_weights=weights)
+        try:  # the simulator's own check: the layout's number of slots, the values, start_spread > 0
+            SimConfig(layout=env.layout, start_spread=env.start_spread, start_weights=tuple(env.start_weights))
         except ValueError as err:
             raise ValueError(f"env.start_weights: {err}") from None
     _choice("env.finish", env.finish, FINISHES)

@@ -79,6 +79,9 @@ def test_start_weights_pick_the_slots(make_sim):
 def test_bad_start_weights(layout, weights, match):
     with pytest.raises(ValueError, match=match):
         SimConfig(layout=layout, start_spread=0.5, start_weights=weights)
+
+
+def test_start_weights_need_spread_starts():
     with pytest.raises(ValueError, match="weights spread starts, but start_spread is 0"):
         SimConfig(start_weights=(1,) * 8)
 

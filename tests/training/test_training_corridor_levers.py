@@ -158,7 +158,7 @@ def test_only_training_envs_mix_in_the_train_corridor(tmp_path):
         ("env.start_spread", 2.0, "env.start_spread must be a share in \\[0, 1\\]"),
         ("env.train_share", 1.5, "env.train_share must be a share in \\[0, 1\\]"),
         ("env.train_share", 0.5, "env.layout must be one of \\['random', 'shuffled'\\], got 'train'"),
-        ("env.start_weights", [1.0] * 8, "env.start_weights=\\[1.0, .*\\] weights spread starts; set env.start_spread"),
+        ("env.start_weights", [1.0] * 8, "env.start_weights: .* weights spread starts, but start_spread is 0"),
         ("env.finish", "bonus", "env.finish: unknown 'bonus'; accepted: \\['terminal', 'truncate'\\]"),
         ("optim.n_steps", 0, "optim.n_steps must be a finite integer > 0"),
     ],
