@@ -164,6 +164,8 @@ RECIPE_BARS = {
     "stm_shuffled": _BEST_RANDOMISED,
     "stm_mixed": _BEST_RANDOMISED,
 }
+RANDOM_RECIPES = ("stm_random", "stm_randomvae")  # trained on a new random corridor per reset: held-out bar only
+ORDER_MODELS = ("stm", "continuous", "single")  # the paper's order, best first
 RANDOM_BAR = 0.80  # Eq. 2 on held-out random corridors, trained with randomisation (stm_random)
 SEEDS_ASKED = 3
 
@@ -212,16 +214,41 @@ def _recipe_bars(groups) -> list[str]:
         seeds = max(x[0].seeds for x in (train, rearranged) if x)
         asked = "" if seeds >= SEEDS_ASKED else f"; the bars ask for {SEEDS_ASKED}"
         lines.append(f"- {group} (bars of the {bar.protocol}), {seeds} seed(s){asked}: {'; '.join(parts)}.")
-    if "stm" not in groups and (rnd := _rate(groups, "stm_random", "random")):  # a study's stm_random: in _bars
+    for group in RANDOM_RECIPES:
+        if group == "stm_random" and "stm" in groups:  # a study's stm_random: in _bars
+            continue
+        if not (rnd := _rate(groups, group, "random")):
+            continue
         r, seeds = rnd[0].iqm.point, rnd[0].seeds
         asked = "" if seeds >= SEEDS_ASKED else f"; the bar asks for {SEEDS_ASKED}"
         lines.append(
-            f"- stm_random (bars of the project's best recipe, trained with randomisation), {seeds} seed(s){asked}: "
+            f"- {group} (bars of the project's best recipe, trained with randomisation), {seeds} seed(s){asked}: "
             f"held-out random corridors Eq. 2 IQM {100 * r:.1f}% (bar {100 * RANDOM_BAR:.0f}%: "
-            f"{_verdict(r, RANDOM_BAR)})."
+            f"{_verdict(r, RANDOM_BAR)}), distance IQM {rnd[1].iqm.point:.1f} m."
         )
+    lines += _recipe_orderings(groups)
     if lines:
         lines = ["## The whole-corridor bars", "", *lines, ""]
+    return lines
+
+
+def _recipe_orderings(groups) -> list[str]:
+    """The paper's ordering stm > continuous > single, per recipe that more than one of those models was run with."""
+    recipes = sorted({g.split("_", 1)[1] for g in groups if "_" in g and g.split("_", 1)[0] in ORDER_MODELS})
+    lines = []
+    for recipe in recipes:
+        ranked = [(m, x) for m in ORDER_MODELS if (x := _rate(groups, f"{m}_{recipe}", "train"))]
+        if len(ranked) < 2:
+            continue
+        ours = sorted(ranked, key=lambda mx: -mx[1][0].iqm.point)
+        holds = "holds" if [m for m, _ in ours] == [m for m, _ in ranked] else "does not hold"
+        seeds = min(x[0].seeds for _, x in ranked)
+        asked = "" if seeds >= SEEDS_ASKED else f" (the bar asks for {SEEDS_ASKED} seeds each)"
+        cells = [f"{m} ({100 * x[0].iqm.point:.1f}%, {x[1].iqm.point:.1f} m, {x[0].seeds} seed(s))" for m, x in ours]
+        lines.append(
+            f"- Ordering under the {recipe} recipe, Eq. 2 IQM on the train corridor: {' > '.join(cells)}"
+            + f"; the paper's order {' > '.join(m for m, _ in ranked)} {holds}{asked}."
+        )
     return lines
 
 

@@ -15,27 +15,41 @@
 #          train and the rearranged corridor
 #   random best on a new random corridor at every reset (env.layout=random); also flown 100 times on each of the
 #          held-out random corridors 1001, 1002 and 1003 (eval/random-100N.csv, pooled by the report)
-# Runs land in runs/confirm/stm_<recipe>__<seed>, each flown 100 times on the train and rearranged corridors
+#   randomvae  random with the frozen VAE fitted on poses over random corridors (results/vae_random/vae.pt:
+#          `python recipes/fit_vae.py --poses spread --layout random`), which has seen their colours and textures
+# A third argument names the model (default stm: single, continuous, stm), for the ordering under one recipe:
+#
+#   OMP_NUM_THREADS=1 bash scripts/confirm.sh paper 0 continuous &
+#
+# Runs land in runs/confirm/<model>_<recipe>__<seed>, each flown 100 times on the train and rearranged corridors
 # (latest.pt into eval/, best.pt into eval_best/); `python recipes/report.py --collect runs/confirm --study
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipe=${1:?usage: scripts/confirm.sh paper|best|shuffled|mixed|random SEED}
-seed=${2:?usage: scripts/confirm.sh paper|best|shuffled|mixed|random SEED}
+usage="usage: scripts/confirm.sh paper|best|shuffled|mixed|random|randomvae SEED [stm|continuous|single]"
+recipe=${1:?$usage}
+seed=${2:?$usage}
+model=${3:-stm}
+case $model in
+    stm | continuous | single) ;;
+    *) echo "scripts/confirm.sh: the model must be stm, continuous or single, got '$model'" >&2; exit 2 ;;
+esac
 VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
+[[ $recipe == randomvae ]] && VAE=results/vae_random/vae.pt
 PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 case $recipe in
     paper) LEVERS=$PAPER ;;
     best) LEVERS="$PAPER env.start_spread=0.5" ;;
     shuffled) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled" ;;
     mixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled env.train_share=0.5" ;;
-    random) LEVERS="$PAPER env.start_spread=0.5 env.layout=random" ;;
-    *) echo "scripts/confirm.sh: recipe must be paper, best, shuffled, mixed or random, got '$recipe'" >&2; exit 2 ;;
+    random | randomvae) LEVERS="$PAPER env.start_spread=0.5 env.layout=random" ;;
+    *) echo "scripts/confirm.sh: recipe must be paper, best, shuffled, mixed, random or randomvae, got '$recipe'" >&2
+        exit 2 ;;
 esac
-STUDY_DIR=runs/confirm STUDY_RUNS="stm:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \
+STUDY_DIR=runs/confirm STUDY_RUNS="$model:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \
     STUDY_EXTRA="eval.final_flights=0 logger.backend=csv $LEVERS" bash scripts/study.sh
-dir=runs/confirm/stm_${recipe}__$seed
-if [[ $recipe == random && -f $dir/result.json ]]; then
+dir=runs/confirm/${model}_${recipe}__$seed
+if [[ $recipe == random* && -f $dir/result.json ]]; then
     source scripts/_venv.sh
     for corridor in 1001 1002 1003; do
         if [[ ! -f $dir/eval/random-$corridor.csv ]]; then

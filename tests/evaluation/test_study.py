@@ -151,8 +151,20 @@ def test_report_recipe_end_to_end(tmp_path):
     # a recipe trained with randomisation and flown on a held-out random corridor is held to that bar too
     shuffled = fake_run(runs, "stm_shuffled__0", "stm", [9, 9, 0, 0])
     (shuffled / "eval" / "random-1001.records.json").write_text(records_to_json({"stm": records([9, 3, 3, 3])}))
+    # another model under a recipe: the paper's ordering, per recipe
+    fake_run(runs, "continuous_paper__0", "continuous", [9, 9, 9, 9])
+    # a recipe trained on random corridors alone is held to the held-out bar (one flight ends at O4: R_4 = 3 of 4)
+    randomvae = fake_run(runs, "stm_randomvae__0", "stm", [2, 2, 2, 2])
+    (randomvae / "eval" / "random-1001.records.json").write_text(records_to_json({"stm": records([9, 9, 9, 3])}))
     run_report("--collect", runs, "--study", study, "--out", out, "--img", img, "-d0")
     text = out.read_text()
+    assert (
+        "- Ordering under the paper recipe, Eq. 2 IQM on the train corridor: continuous (100.0%, 36.0 m, 1 seed(s)) > "
+        "stm (97.2%, 27.0 m, 1 seed(s)); the paper's order stm > continuous does not hold (the bar asks for 3 seeds "
+        "each)." in text
+    )
+    assert "- stm_randomvae (bars of the project's best recipe, trained with randomisation), 1 seed(s); the " in text
+    assert "bar asks for 3: held-out random corridors Eq. 2 IQM 97.2% (bar 80%: met), distance IQM 30.0 m." in text
     assert "Ordering by Eq. 2 IQM on the train corridor: mobilenet_paper_budget (100.0%) > stm" in text
     assert "the paper's order stm > single > mobilenet_paper_budget does not hold" in text
     assert "| mobilenet_equal_time__0 | mobilenet | 1000 | 342 x 32 | not recorded | not counted |" in text
