@@ -163,8 +163,11 @@ RECIPE_BARS = {
     "stm_best": _BEST,
     "stm_shuffled": _BEST_RANDOMISED,
     "stm_mixed": _BEST_RANDOMISED,
+    # trained on a new random corridor per reset: also flown on the held-out random corridors
+    "stm_random": _BEST_RANDOMISED,
+    "stm_randomvae": _BEST_RANDOMISED,
+    "stm_randommixed": _BEST_RANDOMISED,
 }
-RANDOM_RECIPES = ("stm_random", "stm_randomvae")  # trained on a new random corridor per reset: held-out bar only
 ORDER_MODELS = ("stm", "continuous", "single")  # the paper's order, best first
 RANDOM_BAR = 0.80  # Eq. 2 on held-out random corridors, trained with randomisation (stm_random)
 SEEDS_ASKED = 3
@@ -177,9 +180,11 @@ def _verdict(value: float, bar: float, *, strictly: bool = False, unit: str = "%
 
 
 def _recipe_bars(groups) -> list[str]:
-    """One line per recipe group of ``RECIPE_BARS`` (and ``stm_random``) with its bars, met or missed by how much."""
+    """One line per recipe group of ``RECIPE_BARS`` with its bars, met or missed by how much."""
     lines = []
     for group, bar in RECIPE_BARS.items():
+        if group == "stm_random" and "stm" in groups:  # a study's stm_random: held to its bar in _bars
+            continue
         train, rearranged = _rate(groups, group, "train"), _rate(groups, group, "rearranged")
         if not train and not rearranged:
             continue
@@ -214,18 +219,6 @@ def _recipe_bars(groups) -> list[str]:
         seeds = max(x[0].seeds for x in (train, rearranged) if x)
         asked = "" if seeds >= SEEDS_ASKED else f"; the bars ask for {SEEDS_ASKED}"
         lines.append(f"- {group} (bars of the {bar.protocol}), {seeds} seed(s){asked}: {'; '.join(parts)}.")
-    for group in RANDOM_RECIPES:
-        if group == "stm_random" and "stm" in groups:  # a study's stm_random: in _bars
-            continue
-        if not (rnd := _rate(groups, group, "random")):
-            continue
-        r, seeds = rnd[0].iqm.point, rnd[0].seeds
-        asked = "" if seeds >= SEEDS_ASKED else f"; the bar asks for {SEEDS_ASKED}"
-        lines.append(
-            f"- {group} (bars of the project's best recipe, trained with randomisation), {seeds} seed(s){asked}: "
-            f"held-out random corridors Eq. 2 IQM {100 * r:.1f}% (bar {100 * RANDOM_BAR:.0f}%: "
-            f"{_verdict(r, RANDOM_BAR)}), distance IQM {rnd[1].iqm.point:.1f} m."
-        )
     lines += _recipe_orderings(groups)
     if lines:
         lines = ["## The whole-corridor bars", "", *lines, ""]

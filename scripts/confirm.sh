@@ -17,6 +17,7 @@
 #          held-out random corridors 1001, 1002 and 1003 (eval/random-100N.csv, pooled by the report)
 #   randomvae  random with the frozen VAE fitted on poses over random corridors (results/vae_random/vae.pt:
 #          `python recipes/fit_vae.py --poses spread --layout random`), which has seen their colours and textures
+#   randommixed  randomvae with half of the training resets on the train corridor (env.train_share=0.5)
 # A third argument names the model (default stm: single, continuous, stm), for the ordering under one recipe:
 #
 #   OMP_NUM_THREADS=1 bash scripts/confirm.sh paper 0 continuous &
@@ -26,7 +27,7 @@
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage="usage: scripts/confirm.sh paper|best|shuffled|mixed|random|randomvae SEED [stm|continuous|single]"
+usage="usage: scripts/confirm.sh paper|best|shuffled|mixed|random|randomvae|randommixed SEED [stm|continuous|single]"
 recipe=${1:?$usage}
 seed=${2:?$usage}
 model=${3:-stm}
@@ -35,7 +36,7 @@ case $model in
     *) echo "scripts/confirm.sh: the model must be stm, continuous or single, got '$model'" >&2; exit 2 ;;
 esac
 VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
-[[ $recipe == randomvae ]] && VAE=results/vae_random/vae.pt
+[[ $recipe == randomvae || $recipe == randommixed ]] && VAE=results/vae_random/vae.pt
 PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 case $recipe in
     paper) LEVERS=$PAPER ;;
@@ -43,7 +44,8 @@ case $recipe in
     shuffled) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled" ;;
     mixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled env.train_share=0.5" ;;
     random | randomvae) LEVERS="$PAPER env.start_spread=0.5 env.layout=random" ;;
-    *) echo "scripts/confirm.sh: recipe must be paper, best, shuffled, mixed, random or randomvae, got '$recipe'" >&2
+    randommixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.5" ;;
+    *) echo "scripts/confirm.sh: recipe must be paper, best, shuffled, mixed, random, randomvae or randommixed, got '$recipe'" >&2
         exit 2 ;;
 esac
 STUDY_DIR=runs/confirm STUDY_RUNS="$model:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \

@@ -153,7 +153,8 @@ def test_report_recipe_end_to_end(tmp_path):
     (shuffled / "eval" / "random-1001.records.json").write_text(records_to_json({"stm": records([9, 3, 3, 3])}))
     # another model under a recipe: the paper's ordering, per recipe
     fake_run(runs, "continuous_paper__0", "continuous", [9, 9, 9, 9])
-    # a recipe trained on random corridors alone is held to the held-out bar (one flight ends at O4: R_4 = 3 of 4)
+    # a recipe trained on random corridors alone is held to the best recipe's bars, the held-out one included (one
+    # flight ends at O4: R_4 = 3 of 4)
     randomvae = fake_run(runs, "stm_randomvae__0", "stm", [2, 2, 2, 2])
     (randomvae / "eval" / "random-1001.records.json").write_text(records_to_json({"stm": records([9, 9, 9, 3])}))
     run_report("--collect", runs, "--study", study, "--out", out, "--img", img, "-d0")
@@ -163,8 +164,12 @@ def test_report_recipe_end_to_end(tmp_path):
         "stm (97.2%, 27.0 m, 1 seed(s)); the paper's order stm > continuous does not hold (the bar asks for 3 seeds "
         "each)." in text
     )
-    assert "- stm_randomvae (bars of the project's best recipe, trained with randomisation), 1 seed(s); the " in text
-    assert "bar asks for 3: held-out random corridors Eq. 2 IQM 97.2% (bar 80%: met), distance IQM 30.0 m." in text
+    randomvae = next(line for line in text.splitlines() if line.startswith("- stm_randomvae (bars of the project's"))
+    assert "1 seed(s); the bars ask for 3: train corridor Eq. 2 IQM 22.2% (bar 95.0%: missed by 72.8 points)" in randomvae
+    assert (
+        "held-out random corridors Eq. 2 IQM 97.2% over 1 seed(s), the bar asks for 3 (bar 80%, trained with "
+        "randomisation: met), distance IQM 30.0 m." in randomvae
+    )
     assert "Ordering by Eq. 2 IQM on the train corridor: mobilenet_paper_budget (100.0%) > stm" in text
     assert "the paper's order stm > single > mobilenet_paper_budget does not hold" in text
     assert "| mobilenet_equal_time__0 | mobilenet | 1000 | 342 x 32 | not recorded | not counted |" in text
