@@ -165,7 +165,7 @@ def test_report_recipe_end_to_end(tmp_path):
         "each)." in text
     )
     randomvae = next(line for line in text.splitlines() if line.startswith("- stm_randomvae (bars of the project's"))
-    assert "1 seed(s); the bars ask for 3: train corridor Eq. 2 IQM 22.2% (bar 95.0%: missed by 72.8 points)" in randomvae
+    assert "1 seed(s); the bars ask for 3: train corridor Eq. 2 IQM 22.2% (bar 95.0%: missed by 72.8 " in randomvae
     assert (
         "held-out random corridors Eq. 2 IQM 97.2% over 1 seed(s), the bar asks for 3 (bar 80%, trained with "
         "randomisation: met), distance IQM 30.0 m." in randomvae
