@@ -27,7 +27,8 @@
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage="usage: scripts/confirm.sh paper|best|shuffled|mixed|random|randomvae|randommixed SEED [stm|continuous|single]"
+recipes="paper|best|shuffled|mixed|random|randomvae|randommixed"
+usage="usage: scripts/confirm.sh $recipes SEED [stm|continuous|single]"
 recipe=${1:?$usage}
 seed=${2:?$usage}
 model=${3:-stm}
@@ -45,8 +46,7 @@ case $recipe in
     mixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled env.train_share=0.5" ;;
     random | randomvae) LEVERS="$PAPER env.start_spread=0.5 env.layout=random" ;;
     randommixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.5" ;;
-    *) echo "scripts/confirm.sh: recipe must be paper, best, shuffled, mixed, random, randomvae or randommixed, got '$recipe'" >&2
-        exit 2 ;;
+    *) echo "scripts/confirm.sh: the recipe must be one of $recipes, got '$recipe'" >&2; exit 2 ;;
 esac
 STUDY_DIR=runs/confirm STUDY_RUNS="$model:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \
     STUDY_EXTRA="eval.final_flights=0 logger.backend=csv $LEVERS" bash scripts/study.sh
