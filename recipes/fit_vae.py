@@ -2,6 +2,7 @@
 
     python recipes/fit_vae.py [--frames 3000] [--updates 1500] [--out outputs/vae] ...
     python recipes/fit_vae.py --poses spread ...   # frames from poses over the whole corridor, no policy
+    python recipes/fit_vae.py --layout random train ...   # frames split evenly over several layouts
 
 The ``vae.pt`` it writes starts a training run with ``vae.init=<path>`` (``vae.train=false`` keeps it frozen).
 
@@ -18,10 +19,12 @@ import time
 from pathlib import Path
 
 import torch
+from tensordict import TensorDict
 
 from torchrl_vaenav.checkpoint import save_vae
 from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle, depth_figure
 from torchrl_vaenav.models import ConvVAE
+from torchrl_vaenav.sim.layouts import parse_order
 from torchrl_vaenav.training import collect_frames, collect_pose_frames, fit_vae
 
 
@@ -32,7 +35,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--beta", type=float, default=1.0, help="weight of the KL term")
-    parser.add_argument("--layout", default="train", help="train, rearranged, random, shuffled or ids like 7-5-8")
+    parser.add_argument(
+        "--layout",
+        nargs="+",
+        default=["train"],
+        help="train, rearranged, random, shuffled or ids like 7-5-8; several split the frames evenly between them",
+    )
     parser.add_argument("--action-noise", type=float, default=0.5, help="std of the noise on the scripted flights")
     parser.add_argument(
         "--poses",
@@ -48,6 +56,13 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
     if args.batch_size > args.frames:
         parser.error(f"--batch-size {args.batch_size} exceeds --frames {args.frames}")
+    for layout in args.layout:
+        try:
+            parse_order(layout)
+        except ValueError as err:
+            parser.error(f"--layout: {err}")
+    if args.frames < len(args.layout):
+        parser.error(f"--frames {args.frames} is fewer than the {len(args.layout)} layouts of --layout")
     args.out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(args.seed)
     t0 = time.perf_counter()
@@ -55,11 +70,10 @@ def main(argv: list[str] | None = None) -> int:
         collect = collect_pose_frames
     else:
         collect = functools.partial(collect_frames, action_noise=args.action_noise)
-    train = collect(args.frames, layout=args.layout, seed=args.seed)
     # the held-out frames come from noisy scripted flights either way: the views a pilot meets
-    test = collect_frames(
-        max(args.frames // 4, 1), layout=args.layout, seed=args.seed + 1, action_noise=args.action_noise
-    )
+    test_collect = functools.partial(collect_frames, action_noise=args.action_noise)
+    train = _split_over_layouts(collect, args.frames, args.layout, seed=args.seed)
+    test = _split_over_layouts(test_collect, max(args.frames // 4, len(args.layout)), args.layout, seed=args.seed + 1)
     vae = ConvVAE()
     before = depth_error_by_obstacle(vae, test)
     result = fit_vae(
@@ -74,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         writer.writerows(
             [i, loss, err] for i, (loss, err) in enumerate(zip(result.losses, result.depth_errors_m, strict=True))
         )
-    options = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out")
+    shown = {k: " ".join(v) if isinstance(v, list) else v for k, v in vars(args).items() if k != "out"}
+    options = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in shown.items())
     lines = [
         f"Depth error per obstacle on {sum(v['frames'] for v in after.values())} held-out frames "
         f"(next obstacle within 4 m), after {args.updates} updates on {args.frames} frames "
@@ -95,6 +110,12 @@ def main(argv: list[str] | None = None) -> int:
         f"({time.perf_counter() - t0:.0f} s)"
     )
     return 0
+
+
+def _split_over_layouts(collect, frames: int, layouts: list[str], *, seed: int) -> TensorDict:
+    """``frames`` frames from ``collect``, split as evenly as whole frames allow over ``layouts``, one after another."""
+    counts = [frames // len(layouts) + (i < frames % len(layouts)) for i in range(len(layouts))]
+    return torch.cat([collect(n, layout=layout, seed=seed) for n, layout in zip(counts, layouts, strict=True)])
 
 
 if __name__ == "__main__":

@@ -19,12 +19,7 @@ budget=${2:-paper_budget}
 case $budget in
     # 3,000 random frames, then 7,000 frames with one update each
     paper_budget)
-        frames=10000 utd=1.0 every=1000 best="train rearranged"
-        # seed 0 lost its replay buffer dump at 3,600 frames (639 updates; the dumps were deleted by a study.sh
-        # fixed since) and refilled 3,000 frames with its policy (3,600-6,600), updates resuming with the batch
-        # that completed the refill (6,400-6,600): 13,000 frames give it 639 + 6,600 updates, less those of a
-        # batch cut by a stop (a SIGTERM at 7,000 frames left 1,234 of the 1,239 due)
-        [[ $seed == 0 ]] && frames=13000 ;;
+        frames=10000 utd=1.0 every=1000 best="train rearranged" ;;
     # equal compute to the default stm run (24.6 min of training, docs/training.md): 3,000 random frames, then
     # 342 updates (two collector batches at 0.855 updates per frame: the batch that completes the random frames
     # earns its updates, 2,800-3,000, and 3,000-3,200), what 24.6 min buy at the 4.14 s per update and 44 ms

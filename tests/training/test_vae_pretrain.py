@@ -1,9 +1,11 @@
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from torchrl_vaenav import keys
 from torchrl_vaenav.checkpoint import load_vae
@@ -57,6 +59,9 @@ def test_fit_vae_recipe(tmp_path):
             "3",
             "--batch-size",
             "8",
+            "--layout",
+            "train",
+            "random",
             "--out",
             str(tmp_path),
         ],
@@ -70,10 +75,9 @@ def test_fit_vae_recipe(tmp_path):
     for name in ("vae.pt", "depth_by_obstacle.png", "depth_by_obstacle.md", "losses.csv"):
         assert (tmp_path / name).exists(), name
     # the table names the whole command that made it, defaults included
-    assert "--frames 64 --updates 3 --batch-size 8 --lr " in (tmp_path / "depth_by_obstacle.md").read_text()
-    assert (
-        "--layout train --action-noise 0.5 --poses flights --seed 0`" in (tmp_path / "depth_by_obstacle.md").read_text()
-    )
+    table_md = (tmp_path / "depth_by_obstacle.md").read_text()
+    assert "--frames 64 --updates 3 --batch-size 8 --lr " in table_md
+    assert "--layout train random --action-noise 0.5 --poses flights --seed 0`" in table_md
     assert isinstance(load_vae(tmp_path / "vae.pt"), ConvVAE)
     # recipes/vae_depth.py scores it (and compares it with others) on shared held-out frames
     table = tmp_path / "depth.md"
@@ -103,11 +107,35 @@ def test_fit_vae_recipe(tmp_path):
         assert out.returncode == 2 and message in out.stderr, (bad, out.stderr)
 
 
-def test_fit_vae_recipe_rejects_bad_input(tmp_path):
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [
+        (["--frames", "4", "--batch-size", "8"], "--batch-size 8 exceeds --frames 4"),
+        (["--layout", "train", "maze"], "--layout: unknown layout 'maze'"),
+        (["--frames", "2", "--batch-size", "1", "--layout", "train", "random", "shuffled"], "--frames 2 is fewer"),
+    ],
+)
+def test_fit_vae_recipe_rejects_bad_input(tmp_path, bad, message):
     out = subprocess.run(
-        [sys.executable, "recipes/fit_vae.py", "--frames", "4", "--batch-size", "8", "--out", str(tmp_path)],
+        [sys.executable, "recipes/fit_vae.py", *bad, "--out", str(tmp_path)],
         cwd=ROOT,
         capture_output=True,
         text=True,
     )
-    assert out.returncode == 2 and "--batch-size 8 exceeds --frames 4" in out.stderr
+    assert out.returncode == 2 and message in out.stderr, out.stderr
+    assert not (tmp_path / "vae.pt").exists()
+
+
+def test_fit_vae_splits_frames_over_layouts():
+    spec = importlib.util.spec_from_file_location("fit_vae_recipe", ROOT / "recipes" / "fit_vae.py")
+    recipe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recipe)
+    calls = []
+
+    def collect(frames, *, layout, seed):
+        calls.append((frames, layout, seed))
+        return TensorDict({"layout": torch.full((frames,), len(calls))}, batch_size=[frames])
+
+    frames = recipe._split_over_layouts(collect, 7, ["random", "train", "shuffled"], seed=3)
+    assert calls == [(3, "random", 3), (2, "train", 3), (2, "shuffled", 3)]
+    assert frames["layout"].tolist() == [1, 1, 1, 2, 2, 3, 3]
