@@ -167,6 +167,9 @@ RECIPE_BARS = {
     "stm_random": _BEST_RANDOMISED,
     "stm_randomvae": _BEST_RANDOMISED,
     "stm_randommixed": _BEST_RANDOMISED,
+    # the same two with the VAE fitted over random corridors and the train corridor (results/vae_both)
+    "stm_randomboth": _BEST_RANDOMISED,
+    "stm_randommixedboth": _BEST_RANDOMISED,
 }
 ORDER_MODELS = ("stm", "continuous", "single")  # the paper's order, best first
 RANDOM_BAR = 0.80  # Eq. 2 on held-out random corridors, trained with randomisation (stm_random)

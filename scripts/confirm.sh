@@ -18,6 +18,9 @@
 #   randomvae  random with the frozen VAE fitted on poses over random corridors (results/vae_random/vae.pt:
 #          `python recipes/fit_vae.py --poses spread --layout random`), which has seen their colours and textures
 #   randommixed  randomvae with half of the training resets on the train corridor (env.train_share=0.5)
+#   randomboth, randommixedboth  random and randommixed with the frozen VAE fitted on poses over random corridors
+#          and the train corridor, 6,000 frames each (results/vae_both/vae.pt: `python recipes/fit_vae.py --poses
+#          spread --layout random train --frames 12000 --updates 6000`)
 # A third argument names the model (default stm: single, continuous, stm), for the ordering under one recipe:
 #
 #   OMP_NUM_THREADS=1 bash scripts/confirm.sh paper 0 continuous &
@@ -27,7 +30,7 @@
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipes="paper|best|shuffled|mixed|random|randomvae|randommixed"
+recipes="paper|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth"
 usage="usage: scripts/confirm.sh $recipes SEED [stm|continuous|single]"
 recipe=${1:?$usage}
 seed=${2:?$usage}
@@ -38,14 +41,15 @@ case $model in
 esac
 VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
 [[ $recipe == randomvae || $recipe == randommixed ]] && VAE=results/vae_random/vae.pt
+[[ $recipe == randomboth || $recipe == randommixedboth ]] && VAE=results/vae_both/vae.pt
 PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 case $recipe in
     paper) LEVERS=$PAPER ;;
     best) LEVERS="$PAPER env.start_spread=0.5" ;;
     shuffled) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled" ;;
     mixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled env.train_share=0.5" ;;
-    random | randomvae) LEVERS="$PAPER env.start_spread=0.5 env.layout=random" ;;
-    randommixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.5" ;;
+    random | randomvae | randomboth) LEVERS="$PAPER env.start_spread=0.5 env.layout=random" ;;
+    randommixed | randommixedboth) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.5" ;;
     *) echo "scripts/confirm.sh: the recipe must be one of $recipes, got '$recipe'" >&2; exit 2 ;;
 esac
 STUDY_DIR=runs/confirm STUDY_RUNS="$model:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \
