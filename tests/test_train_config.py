@@ -97,6 +97,7 @@ BAD = [  # (field, value, message)
     ("optim.noise_clip", INF, f"optim.noise_clip {NUMBER} >= 0, got inf"),
     ("optim.noise_clip", -0.5, f"optim.noise_clip {NUMBER} >= 0, got -0.5"),
     ("optim.n_steps", 0, f"optim.n_steps {INTEGER} > 0, got 0"),
+    ("optim.compile", "true", r"optim\.compile must be true or false, got 'true'"),
     ("logger.backend", "tensorboard", r"logger\.backend: unknown 'tensorboard'; accepted: \['wandb', 'csv'\]"),
     ("logger.project", "", r"logger\.project must be a non-empty string, got ''"),
     ("logger.project", None, r"logger\.project must be a non-empty string, got None"),
@@ -226,3 +227,10 @@ def test_train_recipe_refuses_bad_values_in_one_line(tmp_path, override, message
     lines = [line for line in out.stderr.strip().splitlines() if not line.startswith("pybullet build time")]
     assert len(lines) == 1 and lines[0].startswith(message), out.stderr
     assert not (tmp_path / "run" / "latest.pt").exists() and "env frames" not in out.stdout
+
+
+def test_compile_is_refused_for_mobilenet():
+    cfg = TrainConfig()
+    cfg.model.name, cfg.optim.compile = "mobilenet", True
+    with pytest.raises(ValueError, match=r"optim\.compile=true runs the losses of the latent models .* 'mobilenet'"):
+        validate(cfg)

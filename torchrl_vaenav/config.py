@@ -114,6 +114,9 @@ class OptimConfig:
     noise_clip: float = 0.5  # that noise is clipped to +-noise_clip, finite, >= 0
     # n-step TD targets (TorchRL's MultiStep on each collector batch; 3 in DrQ-v2); 1 is TD3's one-step target
     n_steps: int = 1
+    # run TD3Loss's two losses as compiled tensor functions (CompiledTD3Loss; single, continuous and stm; needs a
+    # C++ compiler, and the first updates wait for the compilation): same losses and gradients, less dispatch
+    compile: bool = False
 
 
 @dataclass
@@ -244,6 +247,11 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if cfg.vae.batch_size > cfg.replay_buffer.capacity:
         raise ValueError(f"vae.batch_size ({cfg.vae.batch_size}) is larger than replay_buffer.capacity")
     _validate_optim(cfg.optim)
+    if cfg.optim.compile and MODELS[cfg.model.name].front not in ("identity", "lstm"):
+        raise ValueError(
+            f"optim.compile=true runs the losses of the latent models (single, continuous, stm); model.name is "
+            f"{cfg.model.name!r}: set optim.compile=false"
+        )
     _choice("logger.backend", cfg.logger.backend, LOGGER_BACKENDS)
     _text("logger.project", cfg.logger.project)
     _choice("logger.mode", cfg.logger.mode, LOGGER_MODES)
@@ -363,5 +371,6 @@ def _validate_optim(optim: OptimConfig) -> None:
     if optim.tau > 1:
         raise ValueError(f"optim.tau must be at most 1, got {optim.tau!r}")
     _positive("optim.n_steps", optim.n_steps, integer=True)
+    _flag("optim.compile", optim.compile)
     for name in ("policy_noise", "noise_clip"):  # TD3's target policy smoothing (std, clip), action units
         _positive(f"optim.{name}", getattr(optim, name), allow_zero=True)

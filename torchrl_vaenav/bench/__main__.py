@@ -34,12 +34,19 @@ def main(argv: list[str] | None = None) -> None:
         "commit), alternating with this one, each run in a fresh process; prints both and their ratio",
     )
     tr.add_argument("--repeats", type=int, default=3, help="with --ref: runs of each (the median is compared)")
+    tr.add_argument(
+        "--compile",
+        action="store_true",
+        help="optim.compile=true (CompiledTD3Loss), compiled before the timed run (the seconds it took are printed); "
+        "with --ref, for this checkout only",
+    )
     up = sub.add_parser("update", help="the TD3 update alone on a synthetic batch, and its parts")
     up.add_argument("--model", default="stm", help="single, continuous, stm or mobilenet")
     up.add_argument("--batch-size", type=int, default=None, help="TD3 batch (default: replay_buffer.batch_size)")
     up.add_argument("--threads", type=int, default=1, help="torch threads")
     up.add_argument("--iters", type=int, default=40, help="calls per timed repeat")
     up.add_argument("--repeats", type=int, default=5, help="timed repeats per figure (the median is printed)")
+    up.add_argument("--compile", action="store_true", help="optim.compile=true (CompiledTD3Loss)")
     co = sub.add_parser("collect", help="collection frames/s: 1 env, N batched envs (encode in main/worker), Ray")
     co.add_argument("--model", default="stm", help="single, continuous, stm or mobilenet")
     co.add_argument("--frames", type=int, default=1000, help="frames timed per measurement (after one warm-up batch)")
@@ -93,9 +100,9 @@ def main(argv: list[str] | None = None) -> None:
 
             if args.repeats < 1:
                 parser.error(f"--repeats must be at least 1, got {args.repeats}")
-            result = compare(args.ref, repeats=args.repeats, **options)
+            result = compare(args.ref, repeats=args.repeats, compile=args.compile, **options)
         else:
-            result = run(**options)
+            result = run(compile=args.compile, **options)
     elif args.what == "update":
         from torchrl_vaenav.bench.update import run
         from torchrl_vaenav.config import TrainConfig
@@ -109,7 +116,16 @@ def main(argv: list[str] | None = None) -> None:
                 f"--batch-size, --threads, --iters and --repeats must be at least 1, got {batch}, {args.threads}, "
                 f"{args.iters}, {args.repeats}"
             )
-        result = run(model=args.model, batch=batch, threads=args.threads, iters=args.iters, repeats=args.repeats)
+        if args.compile and MODELS[args.model].front not in ("identity", "lstm"):
+            parser.error(f"--compile runs the losses of single, continuous and stm, got --model {args.model}")
+        result = run(
+            model=args.model,
+            batch=batch,
+            threads=args.threads,
+            iters=args.iters,
+            repeats=args.repeats,
+            compile=args.compile,
+        )
     elif args.what == "collect":
         from torchrl_vaenav.bench.collect import run
 

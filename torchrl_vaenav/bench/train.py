@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 
 from torchrl_vaenav import keys
+from torchrl_vaenav.bench.update import synthetic_batch
 from torchrl_vaenav.config import TrainConfig
 from torchrl_vaenav.envs.factory import make_env
 from torchrl_vaenav.training import Trainer
@@ -54,6 +55,7 @@ def run(
     workers: int = 1,
     encode: str = "main",
     batch_size: int | None = None,
+    compile: bool = False,
 ) -> dict:
     with tempfile.TemporaryDirectory() as out:
         cfg = TrainConfig()
@@ -72,7 +74,9 @@ def run(
         cfg.checkpoint_every = 10**9
         cfg.logger.backend = "csv"
         cfg.progress = False
+        cfg.optim.compile = compile
         trainer = Trainer(cfg)
+        compile_seconds = _compile(trainer) if compile else None
         trainer.run()
         c, t = trainer.counters, trainer.timing
         split = _collection_split(cfg, trainer.vae)
@@ -88,6 +92,8 @@ def run(
         "batch_size": cfg.replay_buffer.batch_size,
         "num_workers": workers,
         "encode": encode,
+        "compile": compile,
+        "compile_seconds": compile_seconds,
         "env_frames_per_s": round(c.frames / c.train_seconds, 1),
         "td3_updates_per_s": round(c.td3_updates / t.td3, 1) if t.td3 else None,
         "vae_updates_per_s": round(c.vae_updates / t.vae, 2) if t.vae else None,
@@ -99,12 +105,27 @@ def run(
     }
 
 
+def _compile(trainer: Trainer) -> float:
+    """Run both compiled losses once, forward and backward, on a synthetic batch of the trainer's shapes (no
+    optimizer step), so that the timed run is the steady state; the seconds that took."""
+    cfg = trainer.cfg
+    batch = synthetic_batch(
+        cfg.model.name, cfg.replay_buffer.batch_size, frames=cfg.model.frames, n_steps=cfg.optim.n_steps
+    ).to(trainer.device)
+    t0 = time.perf_counter()
+    trainer.loss.value_loss(batch)[0].backward()
+    trainer.loss.actor_loss(batch)[0].backward()
+    for optimizer in trainer.optimizers.values():
+        optimizer.zero_grad()
+    return round(time.perf_counter() - t0, 1)
+
+
 COMPARED = ("env_frames_per_s", "ms_per_td3_update", "ms_per_vae_update")
 
 
-def _run_in(checkout: Path, options: dict) -> dict:
+def _run_in(checkout: Path, options: dict, *, compile: bool = False) -> dict:
     """One benchmark run in a fresh process, importing the package from ``checkout``."""
-    argv = [sys.executable, "-m", "torchrl_vaenav.bench", "train"]
+    argv = [sys.executable, "-m", "torchrl_vaenav.bench", "train", *(["--compile"] if compile else [])]
     for name, value in options.items():
         argv += [f"--{name.replace('_', '-')}", str(value)]
     env = {**os.environ, "PYTHONPATH": str(checkout)}
@@ -114,22 +135,24 @@ def _run_in(checkout: Path, options: dict) -> dict:
     return json.loads(done.stdout[done.stdout.index("{") :])
 
 
-def compare(ref: str, *, repeats: int = 3, **options) -> dict:
-    """``run(**options)`` from the reference checkout ``ref`` and from this one, alternating, ``repeats``
-    times each; the medians of each figure and this checkout's ratio to the reference."""
+def compare(ref: str, *, repeats: int = 3, compile: bool = False, **options) -> dict:
+    """``run(**options)`` from the reference checkout ``ref`` and from this one (with ``compile``, this one
+    only), alternating, ``repeats`` times each; the medians of each figure and this checkout's ratio to the
+    reference."""
     ref_dir, here = Path(ref).resolve(), Path(__file__).resolve().parents[2]
     if not (ref_dir / "torchrl_vaenav" / "bench").is_dir():
         raise ValueError(f"--ref {ref}: not a checkout of this project (no torchrl_vaenav/bench in it)")
     runs: dict[str, list[dict]] = {"ref": [], "this": []}
     for _ in range(repeats):
         runs["ref"].append(_run_in(ref_dir, options))
-        runs["this"].append(_run_in(here, options))
+        runs["this"].append(_run_in(here, options, compile=compile))
     medians = {side: {k: _median([r.get(k) for r in rs]) for k in COMPARED} for side, rs in runs.items()}
     return {
         "model": options["model"],
         "ref": str(ref_dir),
         "this": str(here),
         "repeats": repeats,
+        "compile": compile,
         "runs": {
             side: [{k: r.get(k) for k in (*COMPARED, "td3_updates", "vae_updates")} for r in rs]
             for side, rs in runs.items()

@@ -66,11 +66,14 @@ def synthetic_batch(model: str, batch: int, *, frames: int = 4, n_steps: int = 1
     return data
 
 
-def run(*, model: str = "stm", batch: int = 128, threads: int = 1, iters: int = 40, repeats: int = 5) -> dict:
+def run(
+    *, model: str = "stm", batch: int = 128, threads: int = 1, iters: int = 40, repeats: int = 5, compile: bool = False
+) -> dict:
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     cfg = TrainConfig()
     cfg.model.name = model
+    cfg.optim.compile = compile
     action_spec = Bounded(-1.0, 1.0, shape=(2,))
     actor, qvalue = make_agent(model, action_spec, frames=cfg.model.frames)
     loss, target = make_loss(cfg, actor, qvalue, action_spec, torch.device("cpu"))
@@ -103,6 +106,10 @@ def run(*, model: str = "stm", batch: int = 128, threads: int = 1, iters: int = 
 
         return wrapped
 
+    t0 = time.perf_counter()
+    for _ in range(POLICY_DELAY):  # the first updates compile (optim.compile): timed apart
+        update()
+    first = time.perf_counter() - t0
     timed = dict(iters=iters, repeats=repeats)
     times = {
         "ms_per_td3_update": _median_ms(update, **timed),
@@ -120,4 +127,11 @@ def run(*, model: str = "stm", batch: int = 128, threads: int = 1, iters: int = 
     times["us_per_small_op_with_autograd"] = 1e3 * _median_ms(
         lambda: torch.sigmoid(tracked), iters=1000, repeats=repeats
     )
-    return {"model": model, "batch_size": batch, "torch_threads": threads, **{k: round(v, 3) for k, v in times.items()}}
+    return {
+        "model": model,
+        "batch_size": batch,
+        "torch_threads": threads,
+        "compile": compile,
+        "seconds_first_updates": round(first, 2),
+        **{k: round(v, 3) for k, v in times.items()},
+    }

@@ -18,9 +18,10 @@ critic get separate fronts.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 FEATURES = 32  # what every front hands to the fully connected layers (paper: k = 32)
@@ -126,3 +127,46 @@ class Critic(nn.Module):
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.mlp(torch.cat([self.front(state), action], dim=-1))
+
+
+# ------------------------------------------------------------------------------- as tensor functions
+# The forwards above, written over explicit parameters (keyed as ``named_parameters()`` names them), for
+# losses that run as one compiled function (``CompiledTD3Loss``): no module state, and an LSTM unrolled over
+# its few frames, which inductor fuses (its lowering of ``nn.LSTM``'s fused kernel does not run on the CPU).
+# Equal to the modules' forwards to float rounding (tests/objectives/test_td3_loss.py).
+def _mlp_apply(params: Mapping[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+    layers = sorted(int(name.split(".")[1]) for name in params if name.startswith("mlp.") and name.endswith(".weight"))
+    for j, layer in enumerate(layers):
+        x = F.linear(x, params[f"mlp.{layer}.weight"], params[f"mlp.{layer}.bias"])
+        if j < len(layers) - 1:
+            x = torch.relu(x)
+    return x
+
+
+def _front_apply(params: Mapping[str, torch.Tensor], state: torch.Tensor) -> torch.Tensor:
+    """``IdentityFront`` (no parameters) or ``LSTMFront``: ``[..., frames, input]`` -> ``[..., frames * hidden]``."""
+    if "front.lstm.weight_ih_l0" not in params:
+        return state
+    w_ih, w_hh = params["front.lstm.weight_ih_l0"], params["front.lstm.weight_hh_l0"]
+    hidden = w_hh.shape[-1]
+    batch, frames = state.shape[:-2], state.shape[-2]
+    gates_in = F.linear(state, w_ih, params["front.lstm.bias_ih_l0"] + params["front.lstm.bias_hh_l0"])
+    h = state.new_zeros(*batch, hidden)
+    c = state.new_zeros(*batch, hidden)
+    outs = []
+    for t in range(frames):  # torch's gate order: input, forget, cell, output
+        i, f, g, o = (gates_in[..., t, :] + F.linear(h, w_hh)).chunk(4, dim=-1)
+        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+        h = torch.sigmoid(o) * torch.tanh(c)
+        outs.append(h)
+    return torch.cat(outs, dim=-1)
+
+
+def actor_apply(params: Mapping[str, torch.Tensor], state: torch.Tensor) -> torch.Tensor:
+    """``Actor.forward`` over ``params`` (an identity or LSTM front): ``state`` -> 2 pre-tanh action values."""
+    return _mlp_apply(params, _front_apply(params, state))
+
+
+def critic_apply(params: Mapping[str, torch.Tensor], state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """``Critic.forward`` over ``params`` (an identity or LSTM front): ``(state, action)`` -> Q ``[..., 1]``."""
+    return _mlp_apply(params, torch.cat([_front_apply(params, state), action], dim=-1))

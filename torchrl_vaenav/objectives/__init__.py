@@ -1,5 +1,6 @@
 """Loss modules."""
 
+from torchrl_vaenav.objectives.td3 import CompiledTD3Loss
 from torchrl_vaenav.objectives.vae import VAELoss, gaussian_kl
 
-__all__ = ["VAELoss", "gaussian_kl"]
+__all__ = ["CompiledTD3Loss", "VAELoss", "gaussian_kl"]

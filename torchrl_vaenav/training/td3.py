@@ -45,7 +45,7 @@ from torchrl_vaenav.evaluation import fly_policy, summarise
 from torchrl_vaenav.evaluation.figures import obstacle_counts, obstacle_progress
 from torchrl_vaenav.evaluation.records import records_to_json
 from torchrl_vaenav.models import ConvVAE, ModelSpec, make_agent, make_exploration, model_spec
-from torchrl_vaenav.objectives import VAELoss
+from torchrl_vaenav.objectives import CompiledTD3Loss, VAELoss
 from torchrl_vaenav.run_logs import RunLogger
 from torchrl_vaenav.training import buffer as rb
 from torchrl_vaenav.training.buffer import DUMP_PREFIX, WORKER, loss_keys, refresh_states, sample_entries
@@ -94,18 +94,16 @@ def make_td3_agent(cfg: TrainConfig, env, device: torch.device):
 
 
 def make_loss(cfg: TrainConfig, actor, qvalue, action_spec, device: torch.device) -> tuple[TD3Loss, SoftUpdate]:
-    """TorchRL's ``TD3Loss`` (twin critic, target policy smoothing) and its ``SoftUpdate``."""
+    """TorchRL's ``TD3Loss`` (twin critic, target policy smoothing), or with ``optim.compile`` its subclass
+    :class:`~torchrl_vaenav.objectives.CompiledTD3Loss` (the same losses as compiled tensor functions), and its
+    ``SoftUpdate``."""
     o = cfg.optim
-    loss = TD3Loss(
-        actor,
-        qvalue,
-        action_spec=action_spec,
-        num_qvalue_nets=2,
-        policy_noise=o.policy_noise,
-        noise_clip=o.noise_clip,
-        loss_function="l2",
-        deactivate_vmap=not model_spec(cfg.model.name).vmap_critics,
-    )
+    spec = model_spec(cfg.model.name)
+    common = dict(action_spec=action_spec, num_qvalue_nets=2, policy_noise=o.policy_noise, noise_clip=o.noise_clip)
+    if o.compile:
+        loss = CompiledTD3Loss(actor, qvalue, loss_function="l2", compile=True, **common)
+    else:
+        loss = TD3Loss(actor, qvalue, loss_function="l2", deactivate_vmap=not spec.vmap_critics, **common)
     loss.make_value_estimator(gamma=o.gamma)
     loss.to(device)
     return loss, SoftUpdate(loss, tau=o.tau)
