@@ -25,6 +25,9 @@
 #
 #   OMP_NUM_THREADS=1 bash scripts/confirm.sh paper 0 continuous &
 #
+# CONFIRM_EXTRA adds overrides that leave the recipe as it is, e.g. CONFIRM_EXTRA=optim.compile=true (the same
+# losses compiled: CompiledTD3Loss, docs/training.md).
+#
 # Runs land in runs/confirm/<model>_<recipe>__<seed>, each flown 100 times on the train and rearranged corridors
 # (latest.pt into eval/, best.pt into eval_best/); `python recipes/report.py --collect runs/confirm --study
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
@@ -53,7 +56,7 @@ case $recipe in
     *) echo "scripts/confirm.sh: the recipe must be one of $recipes, got '$recipe'" >&2; exit 2 ;;
 esac
 STUDY_DIR=runs/confirm STUDY_RUNS="$model:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \
-    STUDY_EXTRA="eval.final_flights=0 logger.backend=csv $LEVERS" bash scripts/study.sh
+    STUDY_EXTRA="eval.final_flights=0 logger.backend=csv $LEVERS ${CONFIRM_EXTRA:-}" bash scripts/study.sh
 dir=runs/confirm/${model}_${recipe}__$seed
 if [[ $recipe == random* && -f $dir/result.json ]]; then
     source scripts/_venv.sh

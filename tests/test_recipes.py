@@ -83,3 +83,46 @@ def test_env_soak_figure(tmp_path):
     }
     with Image.open(soak_figure(result, tmp_path / "soak.png")) as img:
         assert img.size == (770, 352)
+
+
+def test_bench_train_ref_runs_the_levers_in_this_checkout_only(tmp_path, monkeypatch):
+    """`bench train --ref`: the reference gets the shared options only, never those left at None/False (an older
+    checkout may not know them), and this checkout gets the levers under test as well."""
+    import json
+    import types
+
+    from torchrl_vaenav.bench import train as bench_train
+
+    (tmp_path / "torchrl_vaenav" / "bench").mkdir(parents=True)
+    calls = []
+
+    def fake_run(argv, cwd, **kwargs):
+        calls.append((Path(cwd), argv))
+        return types.SimpleNamespace(returncode=0, stdout=json.dumps({"env_frames_per_s": 10.0}), stderr="")
+
+    monkeypatch.setattr(bench_train.subprocess, "run", fake_run)
+    result = bench_train.compare(
+        str(tmp_path),
+        repeats=1,
+        this_only=dict(compile=True, frozen_vae=None, workers=2, encode="worker"),
+        model="stm",
+        frames=10,
+        batch_size=None,
+    )
+    (ref_dir, ref_argv), (here_dir, this_argv) = calls
+    assert ref_dir == tmp_path and here_dir == ROOT
+    assert ref_argv[3:] == ["train", "--model", "stm", "--frames", "10"]
+    assert this_argv[3:] == [
+        "train",
+        "--model",
+        "stm",
+        "--frames",
+        "10",
+        "--compile",
+        "--workers",
+        "2",
+        "--encode",
+        "worker",
+    ]
+    assert result["this_only"] == {"compile": True, "workers": 2, "encode": "worker"}
+    assert result["speedup_env_frames_per_s"] == 1.0

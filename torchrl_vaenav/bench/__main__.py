@@ -7,6 +7,7 @@ import json
 import logging
 import platform
 import time
+from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -31,7 +32,9 @@ def main(argv: list[str] | None = None) -> None:
         "--ref",
         metavar="CHECKOUT",
         help="also run this benchmark from another checkout of the project (e.g. a `git worktree` of an older "
-        "commit), alternating with this one, each run in a fresh process; prints both and their ratio",
+        "commit), alternating with this one, each run in a fresh process; prints both and their ratio. --frames, "
+        "--init, --utd-ratio and --batch-size apply to both; --workers, --encode, --compile and --frozen-vae to this "
+        "checkout only (the reference runs its defaults)",
     )
     tr.add_argument("--repeats", type=int, default=3, help="with --ref: runs of each (the median is compared)")
     tr.add_argument(
@@ -39,6 +42,12 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help="optim.compile=true (CompiledTD3Loss), compiled before the timed run (the seconds it took are printed); "
         "with --ref, for this checkout only",
+    )
+    tr.add_argument(
+        "--frozen-vae",
+        metavar="VAE_PT",
+        help="vae.init=VAE_PT vae.train=false (a VAE fitted before RL, as the whole-corridor recipes train: no VAE "
+        "updates); with --ref, for this checkout only",
     )
     up = sub.add_parser("update", help="the TD3 update alone on a synthetic batch, and its parts")
     up.add_argument("--model", default="stm", help="single, continuous, stm or mobilenet")
@@ -86,6 +95,10 @@ def main(argv: list[str] | None = None) -> None:
                 f"--frames must be >= 1, --init >= the TD3 batch ({batch}), --utd-ratio > 0, --workers >= 1, "
                 f"--batch-size >= 1; got {args.frames}, {args.init}, {args.utd_ratio}, {args.workers}, {batch}"
             )
+        if args.frozen_vae is not None:
+            if not Path(args.frozen_vae).is_file():
+                parser.error(f"--frozen-vae {args.frozen_vae}: no such file (a VAE checkpoint of recipes/fit_vae.py)")
+            args.frozen_vae = str(Path(args.frozen_vae).resolve())
         options = dict(
             model=args.model,
             frames=args.frames,
@@ -93,16 +106,24 @@ def main(argv: list[str] | None = None) -> None:
             utd_ratio=args.utd_ratio,
             workers=args.workers,
             encode=args.encode,
-            batch_size=batch,
+            batch_size=args.batch_size,  # None: replay_buffer.batch_size (and not passed on to a --ref checkout)
         )
         if args.ref:
             from torchrl_vaenav.bench.train import compare
 
             if args.repeats < 1:
                 parser.error(f"--repeats must be at least 1, got {args.repeats}")
-            result = compare(args.ref, repeats=args.repeats, compile=args.compile, **options)
+            # the levers under test run in this checkout only; the reference runs its defaults (one env, encode
+            # in main, TD3Loss, the VAE trained), so the ratio is against the reference as it trained
+            this_only = dict(
+                compile=args.compile,
+                frozen_vae=args.frozen_vae,
+                workers=options.pop("workers"),
+                encode=options.pop("encode"),
+            )
+            result = compare(args.ref, repeats=args.repeats, this_only=this_only, **options)
         else:
-            result = run(compile=args.compile, **options)
+            result = run(compile=args.compile, frozen_vae=args.frozen_vae, **options)
     elif args.what == "update":
         from torchrl_vaenav.bench.update import run
         from torchrl_vaenav.config import TrainConfig

@@ -56,6 +56,7 @@ def run(
     encode: str = "main",
     batch_size: int | None = None,
     compile: bool = False,
+    frozen_vae: str | None = None,
 ) -> dict:
     with tempfile.TemporaryDirectory() as out:
         cfg = TrainConfig()
@@ -75,6 +76,8 @@ def run(
         cfg.logger.backend = "csv"
         cfg.progress = False
         cfg.optim.compile = compile
+        if frozen_vae is not None:  # the whole-corridor recipes' VAE: fitted before RL, no VAE updates
+            cfg.vae.init, cfg.vae.train = frozen_vae, False
         trainer = Trainer(cfg)
         compile_seconds = _compile(trainer) if compile else None
         trainer.run()
@@ -94,6 +97,7 @@ def run(
         "encode": encode,
         "compile": compile,
         "compile_seconds": compile_seconds,
+        "frozen_vae": frozen_vae,
         "env_frames_per_s": round(c.frames / c.train_seconds, 1),
         "td3_updates_per_s": round(c.td3_updates / t.td3, 1) if t.td3 else None,
         "vae_updates_per_s": round(c.vae_updates / t.vae, 2) if t.vae else None,
@@ -123,11 +127,15 @@ def _compile(trainer: Trainer) -> float:
 COMPARED = ("env_frames_per_s", "ms_per_td3_update", "ms_per_vae_update")
 
 
-def _run_in(checkout: Path, options: dict, *, compile: bool = False) -> dict:
+def _run_in(checkout: Path, options: dict) -> dict:
     """One benchmark run in a fresh process, importing the package from ``checkout``."""
-    argv = [sys.executable, "-m", "torchrl_vaenav.bench", "train", *(["--compile"] if compile else [])]
+    argv = [sys.executable, "-m", "torchrl_vaenav.bench", "train"]
     for name, value in options.items():
-        argv += [f"--{name.replace('_', '-')}", str(value)]
+        if value is None or value is False:  # the checkout's own default (an older --ref may not know the option)
+            continue
+        argv.append(f"--{name.replace('_', '-')}")
+        if value is not True:
+            argv.append(str(value))
     env = {**os.environ, "PYTHONPATH": str(checkout)}
     done = subprocess.run(argv, cwd=checkout, env=env, capture_output=True, text=True, check=False)
     if done.returncode:
@@ -135,24 +143,25 @@ def _run_in(checkout: Path, options: dict, *, compile: bool = False) -> dict:
     return json.loads(done.stdout[done.stdout.index("{") :])
 
 
-def compare(ref: str, *, repeats: int = 3, compile: bool = False, **options) -> dict:
-    """``run(**options)`` from the reference checkout ``ref`` and from this one (with ``compile``, this one
-    only), alternating, ``repeats`` times each; the medians of each figure and this checkout's ratio to the
-    reference."""
+def compare(ref: str, *, repeats: int = 3, this_only: dict | None = None, **options) -> dict:
+    """``run(**options)`` from the reference checkout ``ref`` and from this one (with ``this_only`` added, e.g.
+    ``compile`` or ``frozen_vae``, which an older checkout does not have), alternating, ``repeats`` times each;
+    the medians of each figure and this checkout's ratio to the reference."""
+    this_only = {k: v for k, v in (this_only or {}).items() if v is not None and v is not False}
     ref_dir, here = Path(ref).resolve(), Path(__file__).resolve().parents[2]
     if not (ref_dir / "torchrl_vaenav" / "bench").is_dir():
         raise ValueError(f"--ref {ref}: not a checkout of this project (no torchrl_vaenav/bench in it)")
     runs: dict[str, list[dict]] = {"ref": [], "this": []}
     for _ in range(repeats):
         runs["ref"].append(_run_in(ref_dir, options))
-        runs["this"].append(_run_in(here, options, compile=compile))
+        runs["this"].append(_run_in(here, {**options, **this_only}))
     medians = {side: {k: _median([r.get(k) for r in rs]) for k in COMPARED} for side, rs in runs.items()}
     return {
         "model": options["model"],
         "ref": str(ref_dir),
         "this": str(here),
         "repeats": repeats,
-        "compile": compile,
+        "this_only": this_only,
         "runs": {
             side: [{k: r.get(k) for k in (*COMPARED, "td3_updates", "vae_updates")} for r in rs]
             for side, rs in runs.items()
