@@ -44,17 +44,24 @@ def _same(ref_value, fast_value, ref_params, fast_params):
         assert torch.allclose(a, b, rtol=1e-4, atol=1e-6), (a - b).abs().max()
 
 
+def _losses_match(ref, fast, batch, *, seed: int) -> dict:
+    """Both value losses under the same noise draw, and both actor losses: equal values and gradients. Returns
+    the value losses' metadata, reference first."""
+    torch.manual_seed(seed)  # both draw the smoothing noise first, with randn_like(action)
+    ref_value, ref_meta = ref.value_loss(batch)
+    torch.manual_seed(seed)
+    fast_value, fast_meta = fast.value_loss(batch)
+    _same(ref_value, fast_value, ref.qvalue_network_params, fast.qvalue_network_params)
+    _same(ref.actor_loss(batch)[0], fast.actor_loss(batch)[0], ref.actor_network_params, fast.actor_network_params)
+    return ref_meta, fast_meta
+
+
 @pytest.mark.parametrize("model", ["single", "continuous", "stm"])
 def test_value_and_actor_losses_equal_td3loss(model):
     ref, fast, batch = _pair(model)
-    torch.manual_seed(1)  # both draw the smoothing noise first, with randn_like(action)
-    ref_value, ref_meta = ref.value_loss(batch)
-    torch.manual_seed(1)
-    fast_value, fast_meta = fast.value_loss(batch)
+    ref_meta, fast_meta = _losses_match(ref, fast, batch, seed=1)
     for key in ("target_value", "pred_value", "next_state_value", "td_error"):
         assert torch.allclose(ref_meta[key], fast_meta[key], rtol=1e-5, atol=1e-6), key
-    _same(ref_value, fast_value, ref.qvalue_network_params, fast.qvalue_network_params)
-    _same(ref.actor_loss(batch)[0], fast.actor_loss(batch)[0], ref.actor_network_params, fast.actor_network_params)
 
 
 def test_a_terminal_transition_does_not_bootstrap():
@@ -68,22 +75,12 @@ def test_bounds_other_than_unit_are_mapped_like_tanh_module():
     spec = Bounded(torch.tensor([-2.0, 0.0]), torch.tensor([2.0, 1.0]), shape=(2,))
     ref, fast, batch = _pair("single", spec=spec)
     batch["action"] = spec.rand((16,))
-    torch.manual_seed(2)
-    ref_value, _ = ref.value_loss(batch)
-    torch.manual_seed(2)
-    fast_value, _ = fast.value_loss(batch)
-    _same(ref_value, fast_value, ref.qvalue_network_params, fast.qvalue_network_params)
-    _same(ref.actor_loss(batch)[0], fast.actor_loss(batch)[0], ref.actor_network_params, fast.actor_network_params)
+    _losses_match(ref, fast, batch, seed=2)
 
 
 def test_compiled_losses_equal_the_eager_ones():
     ref, fast, batch = _pair("stm", compile=True)
-    torch.manual_seed(3)
-    ref_value, _ = ref.value_loss(batch)
-    torch.manual_seed(3)
-    fast_value, _ = fast.value_loss(batch)
-    _same(ref_value, fast_value, ref.qvalue_network_params, fast.qvalue_network_params)
-    _same(ref.actor_loss(batch)[0], fast.actor_loss(batch)[0], ref.actor_network_params, fast.actor_network_params)
+    _losses_match(ref, fast, batch, seed=3)
 
 
 def test_refuses_what_it_does_not_compute():

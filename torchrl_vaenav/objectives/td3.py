@@ -160,12 +160,11 @@ class CompiledTD3Loss(TD3Loss):
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         """``-mean_b Q_1(s, pi(s))`` through the first critic (its parameters detached): ``TD3Loss.actor_loss``'s
         value."""
-        x = self._inputs(tensordict)
         low, high = self._action_bounds(self.actor_network_params)
         loss, value = self._actor_fn(
             self._params(self.actor_network_params, _ACTOR_PREFIX, self._actor_names),
             self._params(self.qvalue_network_params, _CRITIC_PREFIX, self._critic_names),
-            x["state"],
+            tensordict.get(self.actor_network.in_keys[0]),  # the state: all the actor loss reads
             low,
             high,
             self._tanh_affine,
