@@ -170,6 +170,8 @@ RECIPE_BARS = {
     # the same two with the VAE fitted over random corridors and the train corridor (results/vae_both)
     "stm_randomboth": _BEST_RANDOMISED,
     "stm_randommixedboth": _BEST_RANDOMISED,
+    # random, shuffled and train corridors, a third of the resets each, with results/vae_both
+    "stm_all": _BEST_RANDOMISED,
 }
 ORDER_MODELS = ("stm", "continuous", "single")  # the paper's order, best first
 RANDOM_BAR = 0.80  # Eq. 2 on held-out random corridors, trained with randomisation (stm_random)

@@ -48,6 +48,9 @@ class EnvConfig:
     # with a layout drawn at every reset (random or shuffled): the share of *training* resets (in [0, 1]) that fly
     # the train corridor instead of a new draw; test flights fly their own layout. 0: every reset draws
     train_share: float = 0.0
+    # with layout random: the share of *training* resets (in [0, 1]) that fly a shuffled corridor (the train
+    # corridor's obstacles in a new order) instead of a new random one; train_share + shuffled_share <= 1
+    shuffled_share: float = 0.0
 
 
 @dataclass
@@ -315,6 +318,19 @@ def _validate_env(env: EnvConfig) -> None:
         raise ValueError(
             f"env.train_share={env.train_share!r} mixes the train corridor into a layout drawn at every reset; "
             f"env.layout must be one of {list(DRAWN_LAYOUTS)}, got {env.layout!r}"
+        )
+    _positive("env.shuffled_share", env.shuffled_share, allow_zero=True)
+    if env.shuffled_share > 1:
+        raise ValueError(f"env.shuffled_share must be a share in [0, 1], got {env.shuffled_share!r}")
+    if env.shuffled_share > 0 and env.layout != "random":
+        raise ValueError(
+            f"env.shuffled_share={env.shuffled_share!r} mixes shuffled corridors into random ones; env.layout "
+            f"must be 'random', got {env.layout!r}"
+        )
+    if env.train_share + env.shuffled_share > 1:
+        raise ValueError(
+            f"env.train_share + env.shuffled_share must be at most 1 (shares of the training resets), got "
+            f"{env.train_share!r} + {env.shuffled_share!r}"
         )
 
 

@@ -145,6 +145,27 @@ def test_train_share_mixes_the_train_corridor_into_drawn_layouts(make_sim, layou
         assert a.layout == b.layout and np.array_equal(a.position, b.position)
 
 
+def test_shuffled_share_mixes_shuffled_corridors_into_random_ones(make_sim):
+    sim = make_sim(seed=4, layout="random", train_share=0.3, shuffled_share=0.3)
+    names = []
+    for _ in range(150):
+        sim.reset()
+        names.append(sim.layout.name)
+        if sim.layout.name == "shuffled":  # the train corridor's obstacles, colours and textures, a new order
+            assert sorted(sim.layout.order) == sorted(TRAIN_ORDER) and sim.layout.texture_style == 0
+            assert all(o.dy == 0.0 and o.colour == OBSTACLES[o.id].colour for o in sim.layout.obstacles)
+    counts = {name: names.count(name) for name in ("train", "shuffled", "random")}
+    assert sum(counts.values()) == 150
+    for name, count in counts.items():
+        assert 25 <= count <= 75, f"{count} of 150 resets flew a {name} corridor with shares 0.3 / 0.3 / 0.4"
+    # shuffled_share=0 draws what train_share alone drew
+    a = make_sim(seed=3, layout="random", train_share=0.5)
+    b = make_sim(seed=3, layout="random", train_share=0.5, shuffled_share=0.0)
+    for _ in range(5):
+        a.reset(), b.reset()
+        assert a.layout == b.layout and np.array_equal(a.position, b.position)
+
+
 def test_is_free(make_sim):
     sim = make_sim(seed=0)
     sim.reset()
@@ -165,6 +186,8 @@ def test_is_free(make_sim):
         ("finish", "bonus", "finish must be one of \\['terminal', 'truncate'\\]"),
         ("train_share", 1.5, "train_share must be a share in \\[0, 1\\]"),
         ("train_share", 0.5, "train_share=0.5 needs a layout drawn at every reset .* got layout='train'"),
+        ("shuffled_share", 1.5, "shuffled_share must be a share in \\[0, 1\\]"),
+        ("shuffled_share", 0.5, "shuffled_share=0.5 mixes shuffled corridors into random ones: it needs layout='random'"),
     ],
 )
 def test_bad_lever_values(field, value, match):
@@ -175,6 +198,15 @@ def test_bad_lever_values(field, value, match):
 def test_train_share_needs_a_layout_drawn_at_every_reset():
     with pytest.raises(ValueError, match="got layout='random', layout_seed=1001"):
         SimConfig(layout="random", layout_seed=1001, train_share=0.5)
+
+
+def test_shuffled_share_needs_random_drawn_at_every_reset_and_shares_summing_to_at_most_one():
+    with pytest.raises(ValueError, match="got layout='shuffled', layout_seed=None"):
+        SimConfig(layout="shuffled", shuffled_share=0.5)
+    with pytest.raises(ValueError, match="got layout='random', layout_seed=1001"):
+        SimConfig(layout="random", layout_seed=1001, shuffled_share=0.5)
+    with pytest.raises(ValueError, match=r"train_share \+ shuffled_share must be at most 1 .* got 0.6 \+ 0.5"):
+        SimConfig(layout="random", train_share=0.6, shuffled_share=0.5)
 
 
 def test_shuffled_needs_a_generator():

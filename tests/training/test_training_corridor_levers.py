@@ -139,13 +139,16 @@ def test_start_weights_match_the_layout(tmp_path):
         validate(cfg)
 
 
-def test_only_training_envs_mix_in_the_train_corridor(tmp_path):
-    trainer = Trainer(smoke(tmp_path, "single", **{"env.layout": "shuffled", "env.train_share": 0.5}))
+def test_only_training_envs_mix_in_the_train_and_shuffled_corridors(tmp_path):
+    overrides = {"env.layout": "random", "env.train_share": 0.5, "env.shuffled_share": 0.25}
+    trainer = Trainer(smoke(tmp_path, "single", **overrides))
     try:
         assert trainer.env.base_env.config.train_share == 0.5
+        assert trainer.env.base_env.config.shuffled_share == 0.25
         trainer.evaluate(1)
         assert trainer.eval_env.base_env.config.train_share == 0.0
-        assert trainer.eval_env.base_env.config.layout == "shuffled"
+        assert trainer.eval_env.base_env.config.shuffled_share == 0.0
+        assert trainer.eval_env.base_env.config.layout == "random"
     finally:
         trainer.close()
 
@@ -158,6 +161,7 @@ def test_only_training_envs_mix_in_the_train_corridor(tmp_path):
         ("env.start_spread", 2.0, "env.start_spread must be a share in \\[0, 1\\]"),
         ("env.train_share", 1.5, "env.train_share must be a share in \\[0, 1\\]"),
         ("env.train_share", 0.5, "env.layout must be one of \\['random', 'shuffled'\\], got 'train'"),
+        ("env.shuffled_share", 0.5, "env.shuffled_share=0.5 mixes shuffled corridors into random ones"),
         ("env.start_weights", [1.0] * 8, "env.start_weights: .* weights spread starts, but start_spread is 0"),
         ("env.finish", "bonus", "env.finish: unknown 'bonus'; accepted: \\['terminal', 'truncate'\\]"),
         ("optim.n_steps", 0, "optim.n_steps must be a finite integer > 0"),

@@ -28,7 +28,8 @@ def make_base_env(
 
     ``layout`` (and ``layout_seed`` for ``"random"`` or ``"shuffled"``) override the configuration's layout.
     Only a ``training`` env spreads its starts (``env.start_spread``), any other starts at the start line; only a
-    ``training`` env of the configured layout mixes in the train corridor (``env.train_share``).
+    ``training`` env of the configured layout mixes in the train corridor (``env.train_share``) and
+    shuffled corridors (``env.shuffled_share``).
     """
     return CorridorEnv(
         seed=seed,
@@ -42,6 +43,7 @@ def make_base_env(
         start_weights=tuple(cfg.env.start_weights) if training and cfg.env.start_weights is not None else None,
         finish=cfg.env.finish,
         train_share=cfg.env.train_share if training and layout is None else 0.0,
+        shuffled_share=cfg.env.shuffled_share if training and layout is None else 0.0,
     )
 
 

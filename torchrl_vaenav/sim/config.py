@@ -59,6 +59,9 @@ class SimConfig:
         train_share: for a layout drawn at every reset (``"random"`` or ``"shuffled"`` without a
             ``layout_seed``), the share of resets, in [0, 1], that fly the ``"train"`` corridor instead
             of a newly drawn one. 0 (every reset draws) by default; for training only.
+        shuffled_share: for ``"random"`` drawn at every reset, the share of resets, in [0, 1], that fly a
+            ``"shuffled"`` corridor (the train corridor's obstacles, colours and textures in a new order) instead of
+            a new random one; ``train_share + shuffled_share`` is at most 1. 0 by default; for training only.
     """
 
     layout: LayoutSpec = "train"
@@ -83,6 +86,7 @@ class SimConfig:
     start_weights: tuple[float, ...] | None = None
     finish: str = "terminal"
     train_share: float = 0.0
+    shuffled_share: float = 0.0
     _order: object = field(init=False, repr=False, compare=False, default=None)
 
     def __post_init__(self) -> None:
@@ -119,6 +123,18 @@ class SimConfig:
             raise ValueError(
                 f"train_share={self.train_share!r} needs a layout drawn at every reset ('random' or 'shuffled' "
                 f"with layout_seed None), got layout={self.layout!r}, layout_seed={self.layout_seed!r}"
+            )
+        if not isinstance(self.shuffled_share, int | float) or not 0 <= self.shuffled_share <= 1:
+            raise ValueError(f"shuffled_share must be a share in [0, 1], got {self.shuffled_share!r}")
+        if self.shuffled_share > 0 and (self._order != "random" or self.layout_seed is not None):
+            raise ValueError(
+                f"shuffled_share={self.shuffled_share!r} mixes shuffled corridors into random ones: it needs "
+                f"layout='random' with layout_seed None, got layout={self.layout!r}, layout_seed={self.layout_seed!r}"
+            )
+        if self.train_share + self.shuffled_share > 1:
+            raise ValueError(
+                f"train_share + shuffled_share must be at most 1 (shares of the resets), got "
+                f"{self.train_share!r} + {self.shuffled_share!r}"
             )
         if self.finish not in FINISHES:
             raise ValueError(f"finish must be one of {list(FINISHES)}, got {self.finish!r}")

@@ -192,11 +192,15 @@ class CorridorSim:
 
     def _draw_layout(self) -> Layout:
         """A reset's corridor for a drawn layout: a new draw, or for a share ``train_share`` of resets the train
-        corridor."""
+        corridor, and for a share ``shuffled_share`` a shuffled one."""
         cfg = self.config
-        # the draw is made only when mixing, so train_share=0 keeps the generator's sequence as it was
-        if cfg.train_share > 0 and self._rng.uniform() < cfg.train_share:
-            return make_layout("train")
+        # the draw is made only when mixing, so shares of 0 keep the generator's sequence as it was
+        if cfg.train_share > 0 or cfg.shuffled_share > 0:
+            u = self._rng.uniform()
+            if u < cfg.train_share:
+                return make_layout("train")
+            if u < cfg.train_share + cfg.shuffled_share:
+                return make_layout("shuffled", self._rng)
         return make_layout(cfg.layout, self._rng)
 
     def _start_position(self) -> np.ndarray:
