@@ -3,6 +3,7 @@
     python recipes/fit_vae.py [--frames 3000] [--updates 1500] [--out outputs/vae] ...
     python recipes/fit_vae.py --poses spread ...   # frames from poses over the whole corridor, no policy
     python recipes/fit_vae.py --layout random train ...   # frames split evenly over several layouts
+    python recipes/fit_vae.py --depth-range 4 ...   # reconstruct the depth clipped at 4 m: a latent of what is near
 
 The ``vae.pt`` it writes starts a training run with ``vae.init=<path>`` (``vae.train=false`` keeps it frozen).
 
@@ -48,12 +49,20 @@ def main(argv: list[str] | None = None) -> int:
         default="flights",
         help="flights: frames of noisy scripted flights; spread: camera poses drawn over the whole corridor",
     )
+    parser.add_argument(
+        "--depth-range",
+        type=float,
+        default=None,
+        help="reconstruct the depth clipped at this range (m, at most the camera's 10 m far plane); default: all",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("outputs/vae"))
     args = parser.parse_args(argv)
     for name in ("frames", "updates", "batch_size"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
+    if args.depth_range is not None and not 0 < args.depth_range <= 10.0:
+        parser.error(f"--depth-range must lie in (0, 10] m (the camera's far plane), got {args.depth_range}")
     if args.batch_size > args.frames:
         parser.error(f"--batch-size {args.batch_size} exceeds --frames {args.frames}")
     for layout in args.layout:
@@ -75,11 +84,19 @@ def main(argv: list[str] | None = None) -> int:
     train = _split_over_layouts(collect, args.frames, args.layout, seed=args.seed)
     test = _split_over_layouts(test_collect, max(args.frames // 4, len(args.layout)), args.layout, seed=args.seed + 1)
     vae = ConvVAE()
-    before = depth_error_by_obstacle(vae, test)
+    clip = {"depth_range": args.depth_range}
+    before = depth_error_by_obstacle(vae, test, **clip)
     result = fit_vae(
-        vae, train, updates=args.updates, batch_size=args.batch_size, lr=args.lr, beta=args.beta, seed=args.seed
+        vae,
+        train,
+        updates=args.updates,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        beta=args.beta,
+        seed=args.seed,
+        **clip,
     )
-    after = depth_error_by_obstacle(vae, test)
+    after = depth_error_by_obstacle(vae, test, **clip)
     save_vae(args.out / "vae.pt", vae)
     depth_figure(vae, test, args.out / "depth_by_obstacle.png")
     with open(args.out / "losses.csv", "w", newline="") as f:
@@ -88,7 +105,9 @@ def main(argv: list[str] | None = None) -> int:
         writer.writerows(
             [i, loss, err] for i, (loss, err) in enumerate(zip(result.losses, result.depth_errors_m, strict=True))
         )
-    shown = {k: " ".join(v) if isinstance(v, list) else v for k, v in vars(args).items() if k != "out"}
+    shown = {
+        k: " ".join(v) if isinstance(v, list) else v for k, v in vars(args).items() if k != "out" and v is not None
+    }
     options = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in shown.items())
     lines = [
         f"Depth error per obstacle on {sum(v['frames'] for v in after.values())} held-out frames "

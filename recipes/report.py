@@ -156,10 +156,13 @@ class RecipeBar:
 
 _BEST = RecipeBar("project's best recipe", 0.95, 32.0, 0.85, False, False)
 _BEST_RANDOMISED = RecipeBar("project's best recipe", 0.95, 32.0, 0.85, False, False, randomised=True)
+_PAPER = RecipeBar(
+    "paper protocol", PAPER_TRAIN["stm"][1], PAPER_TRAIN["stm"][0], PAPER_REARRANGED_STM_RATE, True, True
+)
 RECIPE_BARS = {
-    "stm_paper": RecipeBar(
-        "paper protocol", PAPER_TRAIN["stm"][1], PAPER_TRAIN["stm"][0], PAPER_REARRANGED_STM_RATE, True, True
-    ),
+    "stm_paper": _PAPER,
+    # the paper protocol with a VAE that reconstructs the depth within 4 m (results/vae_near4)
+    "stm_papernear": _PAPER,
     "stm_best": _BEST,
     "stm_shuffled": _BEST_RANDOMISED,
     "stm_mixed": _BEST_RANDOMISED,

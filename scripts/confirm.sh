@@ -8,6 +8,9 @@
 # Recipes (docs/training.md, "Whole-corridor levers, screened"):
 #   paper  the paper's protocol: start line, fixed train corridor, Table 3 reward; with the finish as a
 #          truncation, a frozen VAE fitted on poses over the corridor, and 3-step targets
+#   papernear  paper with a frozen VAE that reconstructs the depth clipped at 4 m (results/vae_near4/vae.pt:
+#          `python recipes/fit_vae.py --frames 3000 --updates 1500 --poses spread --depth-range 4`): a latent of
+#          what is near, not of the obstacles behind it
 #   best   paper plus spread starts (env.start_spread=0.5), a departure from the paper's single start point
 #   shuffled  best on a new obstacle order at every reset, appearance fixed (env.layout=shuffled): for the
 #          rearranged corridor (test flights: the train and rearranged corridors, as for the others)
@@ -35,7 +38,7 @@
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipes="paper|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all"
+recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all"
 usage="usage: scripts/confirm.sh $recipes SEED [stm|continuous|single]"
 recipe=${1:?$usage}
 seed=${2:?$usage}
@@ -47,9 +50,10 @@ esac
 VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
 [[ $recipe == randomvae || $recipe == randommixed ]] && VAE=results/vae_random/vae.pt
 [[ $recipe == randomboth || $recipe == randommixedboth || $recipe == all ]] && VAE=results/vae_both/vae.pt
+[[ $recipe == papernear ]] && VAE=results/vae_near4/vae.pt
 PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 case $recipe in
-    paper) LEVERS=$PAPER ;;
+    paper | papernear) LEVERS=$PAPER ;;
     best) LEVERS="$PAPER env.start_spread=0.5" ;;
     shuffled) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled" ;;
     mixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled env.train_share=0.5" ;;

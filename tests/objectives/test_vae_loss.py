@@ -52,7 +52,33 @@ def test_overfitting_a_small_batch():
     assert last < first / 20, (first, last)
 
 
-@pytest.mark.parametrize(("kwargs", "match"), [({"beta": 0.0}, "beta"), ({"far": -1.0}, "far")])
+def test_depth_range_reconstructs_the_depth_clipped_at_that_range():
+    data = batch()
+    data["depth"] = torch.linspace(0.0, 1.0, 72 * 178).reshape(1, 1, 72, 178).expand(4, 1, 72, 178).clone()
+    clipped = data.clone()
+    clipped["depth"] = clipped["depth"].clamp(max=0.4)  # 4 m of the 10 m far plane
+    vae = ConvVAE()
+    torch.manual_seed(1)
+    ranged = VAELoss(vae, depth_range=4.0)(data)
+    torch.manual_seed(1)
+    plain_on_clipped = VAELoss(vae)(clipped)
+    torch.manual_seed(1)
+    plain = VAELoss(vae)(data)
+    for key in ("loss_reconstruction", "depth_error_m"):
+        assert torch.equal(ranged[key], plain_on_clipped[key]), key
+    assert not torch.equal(ranged["loss_reconstruction"], plain["loss_reconstruction"])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"beta": 0.0}, "beta"),
+        ({"far": -1.0}, "far"),
+        ({"depth_range": 0.0}, r"depth_range must be None or a range in \(0, far=10.0\] m, got 0.0"),
+        ({"depth_range": 12.0}, r"depth_range must be None or a range in \(0, far=10.0\] m, got 12.0"),
+        ({"depth_range": True}, "depth_range must be None or a range"),
+    ],
+)
 def test_bad_hyperparameters(kwargs, match):
     with pytest.raises(ValueError, match=match):
         VAELoss(ConvVAE(), **kwargs)

@@ -187,7 +187,11 @@ def test_is_free(make_sim):
         ("train_share", 1.5, "train_share must be a share in \\[0, 1\\]"),
         ("train_share", 0.5, "train_share=0.5 needs a layout drawn at every reset .* got layout='train'"),
         ("shuffled_share", 1.5, "shuffled_share must be a share in \\[0, 1\\]"),
-        ("shuffled_share", 0.5, "shuffled_share=0.5 mixes shuffled corridors into random ones: it needs layout='random'"),
+        (
+            "shuffled_share",
+            0.5,
+            "shuffled_share=0.5 mixes shuffled corridors into random ones: it needs",
+        ),
     ],
 )
 def test_bad_lever_values(field, value, match):

@@ -113,6 +113,7 @@ def test_fit_vae_recipe(tmp_path):
         (["--frames", "4", "--batch-size", "8"], "--batch-size 8 exceeds --frames 4"),
         (["--layout", "train", "maze"], "--layout: unknown layout 'maze'"),
         (["--frames", "2", "--batch-size", "1", "--layout", "train", "random", "shuffled"], "--frames 2 is fewer"),
+        (["--depth-range", "12"], "--depth-range must lie in (0, 10] m"),
     ],
 )
 def test_fit_vae_recipe_rejects_bad_input(tmp_path, bad, message):

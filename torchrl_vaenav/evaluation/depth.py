@@ -15,9 +15,16 @@ from torchrl_vaenav.models import ConvVAE
 
 @torch.no_grad()
 def depth_error_by_obstacle(
-    vae: ConvVAE, data: TensorDict, *, far: float = 10.0, within_m: float = 4.0, batch_size: int = 256
+    vae: ConvVAE,
+    data: TensorDict,
+    *,
+    far: float = 10.0,
+    within_m: float = 4.0,
+    batch_size: int = 256,
+    depth_range: float | None = None,
 ) -> dict[int, dict]:
-    """Mean absolute depth error (m) of frames whose next obstacle lies within ``within_m`` ahead."""
+    """Mean absolute depth error (m) of frames whose next obstacle lies within ``within_m`` ahead; against the
+    true depth clipped at ``depth_range`` (m) if given, for a VAE fitted to reconstruct that (``VAELoss``)."""
     out = {}
     for obstacle in sorted(set(data[keys.NEXT_OBSTACLE].tolist()) - {0}):
         mask = (data[keys.NEXT_OBSTACLE] == obstacle) & (data[keys.AHEAD] <= within_m)
@@ -27,7 +34,8 @@ def depth_error_by_obstacle(
         errors = []
         for chunk in subset.split(batch_size):
             pred = vae.decoder(vae.encode(chunk[keys.PIXELS]))
-            errors.append((pred - chunk[keys.DEPTH]).abs().mean((-3, -2, -1)) * far)
+            truth = chunk[keys.DEPTH] if depth_range is None else chunk[keys.DEPTH].clamp(max=depth_range / far)
+            errors.append((pred - truth).abs().mean((-3, -2, -1)) * far)
         errors = torch.cat(errors)
         out[obstacle] = {"frames": subset.numel(), "depth_error_m": errors.mean().item()}
     return out

@@ -35,6 +35,9 @@ class VAELoss(LossModule):
         vae: the :class:`~torchrl_vaenav.models.ConvVAE` to train.
         beta: weight of the KL term (> 0).
         far: the camera's far plane (m), to express the depth error in metres.
+        depth_range: if given (m, in ``(0, far]``), the VAE reconstructs the depth clipped at this range: what
+            lies farther reads as ``depth_range``, so the latent needs to hold only what is near. ``None`` (the
+            default) reconstructs the whole depth map. The depth error is measured against the clipped depth.
         pixels_key (NestedKey): where the RGB frames are read from.
         depth_key (NestedKey): where the true depth maps are read from.
         generator (torch.Generator, optional): draws the posterior samples (default: torch's default
@@ -56,6 +59,7 @@ class VAELoss(LossModule):
         *,
         beta: float = 1.0,
         far: float = 10.0,
+        depth_range: float | None = None,
         pixels_key=keys.PIXELS,
         depth_key=keys.DEPTH,
         generator: torch.Generator | None = None,
@@ -65,9 +69,17 @@ class VAELoss(LossModule):
             raise ValueError(f"beta must be a positive finite number, got {beta!r}")
         if not isinstance(far, int | float) or not math.isfinite(far) or far <= 0:
             raise ValueError(f"far must be a positive finite number (m), got {far!r}")
+        if depth_range is not None and (
+            isinstance(depth_range, bool)
+            or not isinstance(depth_range, int | float)
+            or not math.isfinite(depth_range)
+            or not 0 < depth_range <= far
+        ):
+            raise ValueError(f"depth_range must be None or a range in (0, far={far}] m, got {depth_range!r}")
         self.vae = vae
         self.beta = float(beta)
         self.far = float(far)
+        self.depth_range = None if depth_range is None else float(depth_range)
         self.pixels_key = pixels_key
         self.depth_key = depth_key
         self.generator = generator
@@ -86,6 +98,8 @@ class VAELoss(LossModule):
             )
         pred, mean, log_variance = self.vae(pixels, sample=True, generator=self.generator)
         depth = depth.to(pred.dtype)
+        if self.depth_range is not None:
+            depth = depth.clamp(max=self.depth_range / self.far)
         reconstruction = (pred - depth).pow(2).sum((-3, -2, -1)).mean()
         kl = gaussian_kl(mean, log_variance).mean()
         with torch.no_grad():

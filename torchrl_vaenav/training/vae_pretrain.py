@@ -138,12 +138,14 @@ def fit_vae(
     lr: float = 1e-3,
     beta: float = 1.0,
     far: float = 10.0,
+    depth_range: float | None = None,
     seed: int = 0,
     progress: bool = True,
 ) -> FitResult:
     """Train ``vae`` with :class:`~torchrl_vaenav.objectives.VAELoss` on minibatches of ``data``.
 
-    The frames go into a TorchRL ``TensorDictReplayBuffer``, as they do during RL training.
+    The frames go into a TorchRL ``TensorDictReplayBuffer``, as they do during RL training. ``depth_range`` (m):
+    reconstruct the depth clipped at that range (``VAELoss``'s option).
     """
     if updates < 1 or batch_size < 1 or lr <= 0:
         raise ValueError(f"updates, batch_size and lr must be positive, got {updates}, {batch_size}, {lr}")
@@ -152,7 +154,7 @@ def fit_vae(
     torch.manual_seed(seed)
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(data.numel()), batch_size=batch_size)
     buffer.extend(data.select(keys.PIXELS, keys.DEPTH))
-    loss_fn = VAELoss(vae, beta=beta, far=far)
+    loss_fn = VAELoss(vae, beta=beta, far=far, depth_range=depth_range)
     optim = torch.optim.Adam(vae.parameters(), lr=lr)
     result = FitResult([], [])
     bar = tqdm(range(updates), desc="fitting the VAE", disable=not progress, leave=False)
