@@ -44,6 +44,8 @@ BAD = [  # (field, value, message)
     ("env.train_share", -0.5, f"env.train_share {NUMBER} >= 0, got -0.5"),
     ("env.train_share", 0.5, r"env\.layout must be one of \['random', 'shuffled'\], got 'train'"),
     ("env.shuffled_share", -0.5, f"env.shuffled_share {NUMBER} >= 0, got -0.5"),
+    ("vae.depth_range", 0.0, f"vae.depth_range {NUMBER} > 0, got 0.0"),
+    ("vae.depth_range", 12.0, r"vae\.depth_range must be at most the camera's far plane, 10\.0 m, got 12\.0"),
     ("env.shuffled_share", 1.5, r"env\.shuffled_share must be a share in \[0, 1\], got 1\.5"),
     ("env.shuffled_share", 0.5, r"env\.layout must be 'random', got 'train'"),
     ("env.finish", "bonus", r"env\.finish: unknown 'bonus'; accepted: \['terminal', 'truncate'\]"),

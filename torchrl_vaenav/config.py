@@ -23,6 +23,7 @@ ENCODES = ("main", "worker")  # collector.encode
 LOGGER_BACKENDS = ("wandb", "csv")
 LOGGER_MODES = ("offline", "online", "disabled")
 MAX_START_JITTER = 1.0  # m, as SimConfig allows
+FAR = SimConfig.far  # m, the camera's far plane (not configurable from TrainConfig)
 
 
 @dataclass
@@ -72,6 +73,9 @@ class VAEConfig:
     warmup_updates: int = 400  # VAE updates on the random initial frames before TD3 starts
     freeze_after: int | None = None  # stop training the VAE after this many updates
     refresh_every: int | None = None  # re-encode the buffer's states with the current encoder every N frames
+    # reconstruct the depth clipped at this range (m, at most the camera's 10 m far plane; VAELoss's depth_range):
+    # a latent of what is near. null reconstructs the whole depth map
+    depth_range: float | None = None
     # run a batch's VAE updates on a second thread while its TD3 updates run (one torch thread each): the same
     # updates, from the same buffer, overlapped on two cores (the VAE draws from a generator of its own)
     concurrent: bool = True
@@ -342,6 +346,10 @@ def _validate_vae(vae: VAEConfig) -> None:
     _positive("vae.warmup_updates", vae.warmup_updates, integer=True, allow_zero=True)
     for name in ("freeze_after", "refresh_every"):
         _optional_positive(f"vae.{name}", getattr(vae, name))
+    if vae.depth_range is not None:
+        _positive("vae.depth_range", vae.depth_range)
+        if vae.depth_range > FAR:
+            raise ValueError(f"vae.depth_range must be at most the camera's far plane, {FAR} m, got {vae.depth_range!r}")
     _flag("vae.concurrent", vae.concurrent)
     _text("vae.init", vae.init, optional=True)
     if vae.init is not None and not Path(vae.init).is_file():

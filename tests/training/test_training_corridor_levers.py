@@ -139,6 +139,15 @@ def test_start_weights_match_the_layout(tmp_path):
         validate(cfg)
 
 
+def test_vae_depth_range_reaches_the_vae_loss(tmp_path):
+    for depth_range in (4.0, None):
+        trainer = Trainer(smoke(tmp_path / str(depth_range), "single", **{"vae.depth_range": depth_range}))
+        try:
+            assert trainer.vae_loss.depth_range == depth_range
+        finally:
+            trainer.close()
+
+
 def test_only_training_envs_mix_in_the_train_and_shuffled_corridors(tmp_path):
     overrides = {"env.layout": "random", "env.train_share": 0.5, "env.shuffled_share": 0.25}
     trainer = Trainer(smoke(tmp_path, "single", **overrides))

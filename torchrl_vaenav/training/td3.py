@@ -262,7 +262,11 @@ class Trainer:
             # run is the same whether its VAE updates run beside the TD3 updates (vae.concurrent) or after them
             self.vae_rng = torch.Generator().manual_seed(cfg.seed + 1)
             self.vae_loss = VAELoss(
-                self.vae, beta=cfg.vae.beta, far=self.env.base_env.config.far, generator=self.vae_rng
+                self.vae,
+                beta=cfg.vae.beta,
+                far=self.env.base_env.config.far,
+                depth_range=cfg.vae.depth_range,
+                generator=self.vae_rng,
             ).to(self.device)
         self.buffer: TensorDictReplayBuffer = rb.make_replay_buffer(cfg.replay_buffer.capacity)
         self.td3_keys = loss_keys(self.spec, n_steps=cfg.optim.n_steps)
