@@ -349,7 +349,9 @@ def _validate_vae(vae: VAEConfig) -> None:
     if vae.depth_range is not None:
         _positive("vae.depth_range", vae.depth_range)
         if vae.depth_range > FAR:
-            raise ValueError(f"vae.depth_range must be at most the camera's far plane, {FAR} m, got {vae.depth_range!r}")
+            raise ValueError(
+                f"vae.depth_range must be at most the camera's far plane, {FAR} m, got {vae.depth_range!r}"
+            )
     _flag("vae.concurrent", vae.concurrent)
     _text("vae.init", vae.init, optional=True)
     if vae.init is not None and not Path(vae.init).is_file():
