@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     after = depth_error_by_obstacle(vae, test, **clip)
     save_vae(args.out / "vae.pt", vae)
-    depth_figure(vae, test, args.out / "depth_by_obstacle.png")
+    depth_figure(vae, test, args.out / "depth_by_obstacle.png", **clip)
     with open(args.out / "losses.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["update", "loss", "depth_error_m"])

@@ -6,7 +6,7 @@ from PIL import Image
 from tensordict import TensorDict
 
 from torchrl_vaenav import keys
-from torchrl_vaenav.evaluation.depth import depth_figure
+from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle, depth_figure
 from torchrl_vaenav.evaluation.depth_maps import DEPTH_CMAP, depth_bar_image, depth_rgb
 from torchrl_vaenav.models import ConvVAE
 
@@ -51,3 +51,25 @@ def test_depth_figure_draws_a_row_per_obstacle_with_a_colour_bar(tmp_path):
     assert width == 1200 and height == round(120 * (1.3 * 2 + 0.4))
     with pytest.raises(ValueError, match="no frame with an obstacle 1-3 m ahead"):
         depth_figure(ConvVAE(), data[4:5], tmp_path / "none.png")
+
+
+@torch.no_grad()
+def test_depth_error_with_a_depth_range_is_measured_against_the_clipped_depth(tmp_path):
+    n = 3
+    data = TensorDict(
+        {
+            keys.PIXELS: torch.randint(0, 255, (n, 3, 72, 178), dtype=torch.uint8),
+            keys.DEPTH: torch.ones(n, 1, 72, 178),  # everything at the 10 m far plane
+            keys.NEXT_OBSTACLE: torch.tensor([1, 1, 1]),
+            keys.AHEAD: torch.tensor([2.0, 1.5, 2.5]),
+        },
+        batch_size=[n],
+    )
+    torch.manual_seed(0)
+    vae = ConvVAE()
+    pred = vae.decoder(vae.encode(data[keys.PIXELS]))
+    ranged = depth_error_by_obstacle(vae, data, depth_range=4.0)[1]["depth_error_m"]
+    plain = depth_error_by_obstacle(vae, data)[1]["depth_error_m"]
+    assert ranged == pytest.approx(10 * (pred - 0.4).abs().mean().item(), rel=1e-5)
+    assert plain == pytest.approx(10 * (pred - 1.0).abs().mean().item(), rel=1e-5)
+    assert depth_figure(vae, data, tmp_path / "ranged.png", depth_range=4.0).exists()

@@ -43,12 +43,19 @@ def depth_error_by_obstacle(
 
 @torch.no_grad()
 def depth_figure(
-    vae: ConvVAE, data: TensorDict, path, *, far: float = 10.0, ahead_m: tuple[float, float] = (1.0, 3.0)
+    vae: ConvVAE,
+    data: TensorDict,
+    path,
+    *,
+    far: float = 10.0,
+    ahead_m: tuple[float, float] = (1.0, 3.0),
+    depth_range: float | None = None,
 ) -> Path:
     """Save a figure: per obstacle, one frame with the obstacle ``ahead_m`` (m) ahead: its RGB, true depth and
     the VAE's depth, both depth maps in :data:`~torchrl_vaenav.evaluation.depth_maps.DEPTH_CMAP` over
     0 m .. ``far`` with a colour bar in metres. ``data`` holds normalised depth (``depth / far``), as the env
-    gives it."""
+    gives it. ``depth_range`` (m): the true depth shown clipped at that range, as a VAE fitted with
+    ``VAELoss(depth_range=...)`` learned it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -68,13 +75,15 @@ def depth_figure(
     for (obstacle, frame), ax in zip(rows, axes, strict=True):
         pred = vae.decoder(vae.encode(frame[keys.PIXELS]))
         ax[0].imshow(frame[keys.PIXELS].permute(1, 2, 0).numpy())
-        image = show_depth(ax[1], far * frame[keys.DEPTH][0].numpy(), far=far)
+        truth = frame[keys.DEPTH][0] if depth_range is None else frame[keys.DEPTH][0].clamp(max=depth_range / far)
+        image = show_depth(ax[1], far * truth.numpy(), far=far)
         show_depth(ax[2], far * pred[0].numpy(), far=far)
         ax[0].set_ylabel(f"O{obstacle}", rotation=0, labelpad=14)
         for a in ax:
             a.set_xticks([])
             a.set_yticks([])
-    for a, title in zip(axes[0], ("RGB", "true depth", "VAE depth"), strict=True):
+    truth_title = "true depth" if depth_range is None else f"true depth, clipped at {depth_range:g} m"
+    for a, title in zip(axes[0], ("RGB", truth_title, "VAE depth"), strict=True):
         a.set_title(title)
     depth_colorbar(fig, image, list(axes[:, 1:].flat), fraction=0.03, pad=0.02)
     try:
