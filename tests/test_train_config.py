@@ -239,3 +239,12 @@ def test_compile_is_refused_for_mobilenet():
     cfg.model.name, cfg.optim.compile = "mobilenet", True
     with pytest.raises(ValueError, match=r"optim\.compile=true runs the losses of the latent models .* 'mobilenet'"):
         validate(cfg)
+
+
+def test_train_and_shuffled_shares_sum_to_at_most_one():
+    cfg = TrainConfig()
+    cfg.env.layout, cfg.env.train_share, cfg.env.shuffled_share = "random", 0.6, 0.5
+    with pytest.raises(ValueError, match=r"env\.train_share \+ env\.shuffled_share must be at most 1 .* 0\.6 \+ 0\.5"):
+        validate(cfg)
+    cfg.env.shuffled_share = 0.4
+    validate(cfg)
