@@ -187,46 +187,61 @@ def _verdict(value: float, bar: float, *, strictly: bool = False, unit: str = "%
     return "met" if met else f"missed by {scale * (bar - value):.1f}{' points' if unit == '%' else ' m'}"
 
 
+def _recipe_line(groups, group: str, bar: RecipeBar, label: str) -> str | None:
+    """The bars of one recipe group, over the runs ``groups[group]`` holds; ``None`` when none was flown."""
+    train, rearranged = _rate(groups, group, "train"), _rate(groups, group, "rearranged")
+    if not train and not rearranged:
+        return None
+    parts = []
+    if train:
+        rate, dist = train
+        parts.append(
+            f"train corridor Eq. 2 IQM {100 * rate.iqm.point:.1f}% (bar {100 * bar.train_rate:.1f}%: "
+            f"{_verdict(rate.iqm.point, bar.train_rate)}), distance IQM {dist.iqm.point:.1f} m (bar "
+            f"{bar.train_distance} m: {_verdict(dist.iqm.point, bar.train_distance, unit='m')})"
+        )
+        if bar.o9_passes:
+            rows = [s for r in groups[group] if (s := run_summary(r, "train")) and "times_avoided" in s]
+            passes, flights = sum(s["times_avoided"][-1] for s in rows), sum(s["flights"] for s in rows)
+            met = "met" if passes else "missed"
+            parts.append(f"O9 passed in {passes} of {flights} test flights (bar: some: {met})")
+    if rearranged:
+        r, strictly = rearranged[0].iqm.point, bar.rearranged_strictly
+        parts.append(
+            f"rearranged corridor Eq. 2 IQM {100 * r:.1f}% (bar {'more than' if strictly else 'at least'} "
+            f"{100 * bar.rearranged_rate:.0f}%: {_verdict(r, bar.rearranged_rate, strictly=strictly)})"
+        )
+    held_out = _rate(groups, group, "random") if bar.randomised else None
+    if held_out:
+        r, d, n = held_out[0].iqm.point, held_out[1].iqm.point, held_out[0].seeds
+        few = "" if n >= SEEDS_ASKED else f", the bar asks for {SEEDS_ASKED}"
+        parts.append(
+            f"held-out random corridors Eq. 2 IQM {100 * r:.1f}% over {n} seed(s){few} (bar "
+            f"{100 * RANDOM_BAR:.0f}%, trained with randomisation: {_verdict(r, RANDOM_BAR)}), distance IQM "
+            f"{d:.1f} m"
+        )
+    seeds = max(x[0].seeds for x in (train, rearranged) if x)
+    asked = "" if seeds >= SEEDS_ASKED else f"; the bars ask for {SEEDS_ASKED}"
+    return f"- {group}{label} (bars of the {bar.protocol}), {seeds} seed(s){asked}: {'; '.join(parts)}."
+
+
 def _recipe_bars(groups) -> list[str]:
-    """One line per recipe group of ``RECIPE_BARS`` with its bars, met or missed by how much."""
+    """One line per recipe group of ``RECIPE_BARS`` with its bars, met or missed by how much. A group with more
+    seeds than the bars ask for gets a second line over its first ``SEEDS_ASKED`` seeds (the lowest numbers), so
+    that the bars' own count is always reported beside the IQM over every seed."""
     lines = []
     for group, bar in RECIPE_BARS.items():
         if group == "stm_random" and "stm" in groups:  # a study's stm_random: held to its bar in _bars
             continue
-        train, rearranged = _rate(groups, group, "train"), _rate(groups, group, "rearranged")
-        if not train and not rearranged:
+        line = _recipe_line(groups, group, bar, "")
+        if line is None:
             continue
-        parts = []
-        if train:
-            rate, dist = train
-            parts.append(
-                f"train corridor Eq. 2 IQM {100 * rate.iqm.point:.1f}% (bar {100 * bar.train_rate:.1f}%: "
-                f"{_verdict(rate.iqm.point, bar.train_rate)}), distance IQM {dist.iqm.point:.1f} m (bar "
-                f"{bar.train_distance} m: {_verdict(dist.iqm.point, bar.train_distance, unit='m')})"
-            )
-            if bar.o9_passes:
-                rows = [s for r in groups[group] if (s := run_summary(r, "train")) and "times_avoided" in s]
-                passes, flights = sum(s["times_avoided"][-1] for s in rows), sum(s["flights"] for s in rows)
-                met = "met" if passes else "missed"
-                parts.append(f"O9 passed in {passes} of {flights} test flights (bar: some: {met})")
-        if rearranged:
-            r, strictly = rearranged[0].iqm.point, bar.rearranged_strictly
-            parts.append(
-                f"rearranged corridor Eq. 2 IQM {100 * r:.1f}% (bar {'more than' if strictly else 'at least'} "
-                f"{100 * bar.rearranged_rate:.0f}%: {_verdict(r, bar.rearranged_rate, strictly=strictly)})"
-            )
-        held_out = _rate(groups, group, "random") if bar.randomised else None
-        if held_out:
-            r, d, n = held_out[0].iqm.point, held_out[1].iqm.point, held_out[0].seeds
-            few = "" if n >= SEEDS_ASKED else f", the bar asks for {SEEDS_ASKED}"
-            parts.append(
-                f"held-out random corridors Eq. 2 IQM {100 * r:.1f}% over {n} seed(s){few} (bar "
-                f"{100 * RANDOM_BAR:.0f}%, trained with randomisation: {_verdict(r, RANDOM_BAR)}), distance IQM "
-                f"{d:.1f} m"
-            )
-        seeds = max(x[0].seeds for x in (train, rearranged) if x)
-        asked = "" if seeds >= SEEDS_ASKED else f"; the bars ask for {SEEDS_ASKED}"
-        lines.append(f"- {group} (bars of the {bar.protocol}), {seeds} seed(s){asked}: {'; '.join(parts)}.")
+        lines.append(line)
+        runs = sorted(groups[group], key=lambda r: r.seed if r.seed is not None else -1)
+        if len(runs) > SEEDS_ASKED:
+            first = runs[:SEEDS_ASKED]
+            label = f", seeds {', '.join(str(r.seed) for r in first)} of {len(runs)} (the bars' {SEEDS_ASKED})"
+            lines.append(_recipe_line({group: first}, group, bar, label))
     lines += _recipe_orderings(groups)
     if lines:
         lines = ["## The whole-corridor bars", "", *lines, ""]

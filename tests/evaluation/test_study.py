@@ -265,3 +265,22 @@ def test_bar_verdicts_say_by_how_much_a_bar_is_missed(monkeypatch):
         report._verdict(0.70, 0.70, strictly=True).startswith("missed")
         and report._verdict(0.71, 0.70, strictly=True) == "met"
     )
+
+
+def test_report_gives_the_bars_over_the_first_three_seeds_beside_all_seeds(tmp_path):
+    """With more seeds than the bars ask for, the IQM over every seed trims a collapsed one; the report keeps the
+    bars' own count (the first three seeds) on a line of its own."""
+    runs = tmp_path / "runs"
+    for seed, passed in enumerate(([9] * 4, [3] * 4, [9] * 4, [9] * 4)):
+        fake_run(runs, f"stm_papernear__{seed}", "stm", passed)
+    out = tmp_path / "results.md"
+    run_report("--collect", runs, "--study", tmp_path / "study", "--out", out, "--img", tmp_path / "img", "-d0")
+    lines = [line for line in out.read_text().splitlines() if line.startswith("- stm_papernear")]
+    assert len(lines) == 2, lines
+    every, first = lines
+    # four seeds: the 25% trimmed mean drops seed 1 (12.0 m) and one 36.0 m seed
+    assert every.startswith("- stm_papernear (bars of the paper protocol), 4 seed(s): train corridor Eq. 2 IQM 100.0%")
+    assert "distance IQM 36.0 m (bar 22.6 m: met)" in every
+    # seeds 0-2: three seeds, nothing trimmed: (36 + 12 + 36) / 3 = 28.0 m
+    assert first.startswith("- stm_papernear, seeds 0, 1, 2 of 4 (the bars' 3) (bars of the paper protocol), 3 seed(s):")
+    assert "distance IQM 28.0 m (bar 22.6 m: met)" in first and "O9 passed in 8 of 12 test flights" in first
