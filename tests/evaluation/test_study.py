@@ -282,5 +282,5 @@ def test_report_gives_the_bars_over_the_first_three_seeds_beside_all_seeds(tmp_p
     assert every.startswith("- stm_papernear (bars of the paper protocol), 4 seed(s): train corridor Eq. 2 IQM 100.0%")
     assert "distance IQM 36.0 m (bar 22.6 m: met)" in every
     # seeds 0-2: three seeds, nothing trimmed: (36 + 12 + 36) / 3 = 28.0 m
-    assert first.startswith("- stm_papernear, seeds 0, 1, 2 of 4 (the bars' 3) (bars of the paper protocol), 3 seed(s):")
+    assert first.startswith("- stm_papernear, seeds 0, 1, 2 of 4 (the bars' 3) (bars of the paper protocol), 3 seed(s)")
     assert "distance IQM 28.0 m (bar 22.6 m: met)" in first and "O9 passed in 8 of 12 test flights" in first
