@@ -175,6 +175,8 @@ RECIPE_BARS = {
     "stm_randommixedboth": _BEST_RANDOMISED,
     # random, shuffled and train corridors, a third of the resets each, with results/vae_both
     "stm_all": _BEST_RANDOMISED,
+    # all with a VAE over random corridors and the train corridor that reconstructs the depth within 4 m
+    "stm_allnear": _BEST_RANDOMISED,
 }
 ORDER_MODELS = ("stm", "continuous", "single")  # the paper's order, best first
 RANDOM_BAR = 0.80  # Eq. 2 on held-out random corridors, trained with randomisation (stm_random)

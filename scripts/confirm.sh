@@ -26,6 +26,9 @@
 #          spread --layout random train --frames 12000 --updates 6000`)
 #   all    randomboth with a third of the training resets on the train corridor and a third on shuffled corridors
 #          (env.train_share=0.34 env.shuffled_share=0.33): the train, rearranged and held-out random corridors at once
+#   allnear  all with a frozen VAE fitted over random corridors and the train corridor that reconstructs the depth
+#          clipped at 4 m (results/vae_bothnear4/vae.pt: `python recipes/fit_vae.py --frames 6000 --updates 3000
+#          --poses spread --layout random train --depth-range 4`)
 # A third argument names the model (default stm: single, continuous, stm), for the ordering under one recipe:
 #
 #   OMP_NUM_THREADS=1 bash scripts/confirm.sh paper 0 continuous &
@@ -38,7 +41,7 @@
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all"
+recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all|allnear"
 usage="usage: scripts/confirm.sh $recipes SEED [stm|continuous|single]"
 recipe=${1:?$usage}
 seed=${2:?$usage}
@@ -51,6 +54,7 @@ VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
 [[ $recipe == randomvae || $recipe == randommixed ]] && VAE=results/vae_random/vae.pt
 [[ $recipe == randomboth || $recipe == randommixedboth || $recipe == all ]] && VAE=results/vae_both/vae.pt
 [[ $recipe == papernear ]] && VAE=results/vae_near4/vae.pt
+[[ $recipe == allnear ]] && VAE=results/vae_bothnear4/vae.pt
 PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 case $recipe in
     paper | papernear) LEVERS=$PAPER ;;
@@ -59,13 +63,13 @@ case $recipe in
     mixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled env.train_share=0.5" ;;
     random | randomvae | randomboth) LEVERS="$PAPER env.start_spread=0.5 env.layout=random" ;;
     randommixed | randommixedboth) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.5" ;;
-    all) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.34 env.shuffled_share=0.33" ;;
+    all | allnear) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.34 env.shuffled_share=0.33" ;;
     *) echo "scripts/confirm.sh: the recipe must be one of $recipes, got '$recipe'" >&2; exit 2 ;;
 esac
 STUDY_DIR=runs/confirm STUDY_RUNS="$model:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \
     STUDY_EXTRA="eval.final_flights=0 logger.backend=csv $LEVERS ${CONFIRM_EXTRA:-}" bash scripts/study.sh
 dir=runs/confirm/${model}_${recipe}__$seed
-if [[ ($recipe == random* || $recipe == all) && -f $dir/result.json ]]; then
+if [[ ($recipe == random* || $recipe == all*) && -f $dir/result.json ]]; then
     source scripts/_venv.sh
     for corridor in 1001 1002 1003; do
         if [[ ! -f $dir/eval/random-$corridor.csv ]]; then
