@@ -75,6 +75,8 @@ BAD = [  # (field, value, message)
         0.5,
         r"collector\.exploration_final_scale \(0\.5\) must be at most collector\.exploration_scale \(0\.2\)",
     ),
+    ("optim.lr_final_scale", -0.1, f"optim.lr_final_scale {NUMBER} >= 0"),
+    ("optim.lr_final_scale", 1.5, r"optim\.lr_final_scale must be a share in \[0, 1\] of the learning rates"),
     ("collector.num_workers", 0, f"collector.num_workers {INTEGER} > 0"),
     (
         "collector.num_workers",

@@ -124,6 +124,9 @@ class OptimConfig:
     # run TD3Loss's two losses as compiled tensor functions (CompiledTD3Loss; single, continuous and stm; needs a
     # C++ compiler, and the first updates wait for the compilation): same losses and gradients, less dispatch
     compile: bool = False
+    # the actor's and critics' learning rates decay linearly from actor_lr / critic_lr to this share of them over
+    # collector.total_frames (re-applied on resume); null keeps them constant. Late updates move the policy less
+    lr_final_scale: float | None = None
 
 
 @dataclass
@@ -400,3 +403,10 @@ def _validate_optim(optim: OptimConfig) -> None:
     _flag("optim.compile", optim.compile)
     for name in ("policy_noise", "noise_clip"):  # TD3's target policy smoothing (std, clip), action units
         _positive(f"optim.{name}", getattr(optim, name), allow_zero=True)
+    if optim.lr_final_scale is not None:
+        _positive("optim.lr_final_scale", optim.lr_final_scale, allow_zero=True)
+        if optim.lr_final_scale > 1:
+            raise ValueError(
+                f"optim.lr_final_scale must be a share in [0, 1] of the learning rates (they decay), got "
+                f"{optim.lr_final_scale!r}; null keeps them constant"
+            )

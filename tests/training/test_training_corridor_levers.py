@@ -208,6 +208,26 @@ def test_exploration_noise_decays_over_the_run_and_after_a_resume(tmp_path):
         half.close()
 
 
+def test_learning_rates_decay_over_the_run_and_after_a_resume(tmp_path):
+    changes = {"optim.lr_final_scale": 0.1, "optim.actor_lr": 1e-3, "optim.critic_lr": 2e-3}
+    trainer = Trainer(smoke(tmp_path, "single", **changes, **{"collector.total_frames": 200}))
+    try:
+        assert trainer.optimizers["actor"].param_groups[0]["lr"] == pytest.approx(1e-3)
+        trainer.run()
+        # 200 frames of 200: down to a tenth, the critics' as the actor's; the VAE's is left alone
+        assert trainer.optimizers["actor"].param_groups[0]["lr"] == pytest.approx(1e-4)
+        assert trainer.optimizers["critic"].param_groups[0]["lr"] == pytest.approx(2e-4)
+        assert trainer.optimizers["vae"].param_groups[0]["lr"] == pytest.approx(trainer.cfg.vae.lr)
+    finally:
+        trainer.close()
+    half = Trainer(smoke(tmp_path, "single", **changes, **{"collector.total_frames": 400, "resume": True}))
+    try:
+        # resumed at 200 of 400 frames: half way from 1e-3 to 1e-4, not the checkpoint's 1e-4
+        assert half.optimizers["actor"].param_groups[0]["lr"] == pytest.approx(5.5e-4)
+    finally:
+        half.close()
+
+
 def test_annealed_exploration_needs_the_policy_in_the_main_process(tmp_path):
     cfg = smoke(tmp_path, **{"collector.exploration_final_scale": 0.0, "collector.encode": "worker"})
     with pytest.raises(ValueError, match="needs collector.backend=local and collector.encode=main"):

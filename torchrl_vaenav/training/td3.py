@@ -615,9 +615,17 @@ class Trainer:
         return max(cfg.collector.init_random_frames, cfg.replay_buffer.batch_size, cfg.vae.batch_size)
 
     def _anneal(self, frames: int) -> None:
-        """Decay the exploration noise by ``frames`` (``collector.exploration_final_scale``)."""
+        """Decay the exploration noise by ``frames`` (``collector.exploration_final_scale``) and set the TD3
+        learning rates for the frames done (``optim.lr_final_scale``)."""
         if self.cfg.collector.exploration_final_scale is not None:
             self.explore[-1].step(frames)
+        final = self.cfg.optim.lr_final_scale
+        if final is not None:
+            done = min(self.counters.frames / self.cfg.collector.total_frames, 1.0)
+            scale = 1.0 - (1.0 - final) * done
+            for part, base in (("actor", self.cfg.optim.actor_lr), ("critic", self.cfg.optim.critic_lr)):
+                for group in self.optimizers[part].param_groups:
+                    group["lr"] = base * scale
 
     def _transitions(self, data):
         """What a collector batch stores: its transitions, or with ``optim.n_steps`` > 1 their n-step returns."""
@@ -714,6 +722,8 @@ class Trainer:
         for k, v in losses.items():
             self.logger.log(f"train/{k}", float(v), c.frames)  # one host sync per batch, not per update
         self.logger.log("train/flights", c.flights, c.frames)
+        if self.cfg.optim.lr_final_scale is not None:
+            self.logger.log("train/actor_lr", self.optimizers["actor"].param_groups[0]["lr"], c.frames)
         self.logger.log("perf/env_frames_per_s", c.frames / max(c.train_seconds, 1e-9), c.frames)
         self.logger.log("perf/td3_updates_per_s", c.td3_updates / max(t.td3, 1e-9), c.frames)
         if self.vae is not None:
