@@ -163,6 +163,8 @@ RECIPE_BARS = {
     "stm_paper": _PAPER,
     # the paper protocol with a VAE that reconstructs the depth within 4 m (results/vae_near4)
     "stm_papernear": _PAPER,
+    # papernear with the TD3 learning rates decaying to a tenth over the run
+    "stm_papernearlr": _PAPER,
     "stm_best": _BEST,
     "stm_shuffled": _BEST_RANDOMISED,
     "stm_mixed": _BEST_RANDOMISED,
@@ -177,6 +179,8 @@ RECIPE_BARS = {
     "stm_all": _BEST_RANDOMISED,
     # all with a VAE over random corridors and the train corridor that reconstructs the depth within 4 m
     "stm_allnear": _BEST_RANDOMISED,
+    # all with the TD3 learning rates decaying to a tenth over the run
+    "stm_alllr": _BEST_RANDOMISED,
 }
 ORDER_MODELS = ("stm", "continuous", "single")  # the paper's order, best first
 RANDOM_BAR = 0.80  # Eq. 2 on held-out random corridors, trained with randomisation (stm_random)

@@ -29,6 +29,8 @@
 #   allnear  all with a frozen VAE fitted over random corridors and the train corridor that reconstructs the depth
 #          clipped at 4 m (results/vae_bothnear4/vae.pt: `python recipes/fit_vae.py --frames 6000 --updates 3000
 #          --poses spread --layout random train --depth-range 4`)
+#   alllr, papernearlr  all and papernear with the TD3 learning rates decaying linearly to a tenth over the run
+#          (optim.lr_final_scale=0.1): late updates move the policy less
 # A third argument names the model (default stm: single, continuous, stm), for the ordering under one recipe:
 #
 #   OMP_NUM_THREADS=1 bash scripts/confirm.sh paper 0 continuous &
@@ -41,7 +43,7 @@
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all|allnear"
+recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all|allnear|alllr|papernearlr"
 usage="usage: scripts/confirm.sh $recipes SEED [stm|continuous|single]"
 recipe=${1:?$usage}
 seed=${2:?$usage}
@@ -52,18 +54,20 @@ case $model in
 esac
 VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
 [[ $recipe == randomvae || $recipe == randommixed ]] && VAE=results/vae_random/vae.pt
-[[ $recipe == randomboth || $recipe == randommixedboth || $recipe == all ]] && VAE=results/vae_both/vae.pt
-[[ $recipe == papernear ]] && VAE=results/vae_near4/vae.pt
+[[ $recipe == randomboth || $recipe == randommixedboth || $recipe == all || $recipe == alllr ]] && VAE=results/vae_both/vae.pt
+[[ $recipe == papernear* ]] && VAE=results/vae_near4/vae.pt
 [[ $recipe == allnear ]] && VAE=results/vae_bothnear4/vae.pt
 PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 case $recipe in
     paper | papernear) LEVERS=$PAPER ;;
+    papernearlr) LEVERS="$PAPER optim.lr_final_scale=0.1" ;;
     best) LEVERS="$PAPER env.start_spread=0.5" ;;
     shuffled) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled" ;;
     mixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled env.train_share=0.5" ;;
     random | randomvae | randomboth) LEVERS="$PAPER env.start_spread=0.5 env.layout=random" ;;
     randommixed | randommixedboth) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.5" ;;
     all | allnear) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.34 env.shuffled_share=0.33" ;;
+    alllr) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.34 env.shuffled_share=0.33 optim.lr_final_scale=0.1" ;;
     *) echo "scripts/confirm.sh: the recipe must be one of $recipes, got '$recipe'" >&2; exit 2 ;;
 esac
 STUDY_DIR=runs/confirm STUDY_RUNS="$model:$seed" STUDY_TAG=$recipe STUDY_BEST_LAYOUTS="train rearranged" \
