@@ -143,6 +143,10 @@ class EvalConfig:
     flights: int = 10
     seed: int = 10_000  # test flights use seeds seed, seed + 1, ... (a non-negative integer)
     final_flights: int = 100
+    # the corridors the periodic evaluation flies, `flights` each, best.pt chosen on their mean: train, shuffled
+    # and random (shuffled and random: a new corridor per flight, drawn from the flight's seed); null: the
+    # training layout. The rearranged corridor is a test corridor, never a selection one
+    layouts: list[str] | None = None
     video: bool = False  # after the final evaluation: one test flight as <out>/eval/flight.gif, logged as a video
 
 
@@ -270,6 +274,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _positive("eval.flights", cfg.eval.flights, integer=True)
     _seed("eval.seed", cfg.eval.seed)
     _positive("eval.final_flights", cfg.eval.final_flights, integer=True, allow_zero=True)
+    _validate_eval_layouts(cfg.eval.layouts)
     _flag("eval.video", cfg.eval.video)
     if cfg.eval.video and not cfg.eval.final_flights:
         raise ValueError("eval.video=true records a flight after the final evaluation; it needs eval.final_flights > 0")
@@ -390,6 +395,26 @@ def _validate_collector(col: CollectorConfig) -> None:
                 "collector.exploration_final_scale anneals the policy of the main process: it needs "
                 "collector.backend=local and collector.encode=main"
             )
+
+
+EVAL_LAYOUTS = ("train", "shuffled", "random")  # eval.layouts: the corridors a checkpoint may be selected on
+
+
+def _validate_eval_layouts(layouts) -> None:
+    if layouts is None:
+        return
+    if not isinstance(layouts, list | tuple) or not layouts:
+        raise ValueError(f"eval.layouts must be a non-empty list of {list(EVAL_LAYOUTS)} or null, got {layouts!r}")
+    for name in layouts:
+        if name == "rearranged":
+            raise ValueError(
+                "eval.layouts: 'rearranged' is a test corridor; a checkpoint chosen on it would be scored on its own "
+                f"selection corridor. Accepted: {list(EVAL_LAYOUTS)}"
+            )
+        if name not in EVAL_LAYOUTS:
+            raise ValueError(f"eval.layouts: unknown {name!r}; accepted: {list(EVAL_LAYOUTS)}")
+    if len(set(layouts)) != len(layouts):
+        raise ValueError(f"eval.layouts names a corridor twice: {list(layouts)}")
 
 
 def _validate_optim(optim: OptimConfig) -> None:

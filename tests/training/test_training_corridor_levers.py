@@ -208,6 +208,44 @@ def test_exploration_noise_decays_over_the_run_and_after_a_resume(tmp_path):
         half.close()
 
 
+def test_periodic_evaluation_flies_each_of_eval_layouts(tmp_path):
+    overrides = {"env.layout": "random", "eval.layouts": ["train", "random"], "eval.flights": 2}
+    trainer = Trainer(smoke(tmp_path, "single", **overrides))
+    try:
+        trainer.run()
+        last = trainer.history["eval"][-1]
+        assert sorted(last["layouts"]) == ["random", "train"] and last["flights"] == 4
+        train, random = last["layouts"]["train"], last["layouts"]["random"]
+        assert train["flights"] == random["flights"] == 2
+        # best.pt is chosen on the mean over the corridors; counts are summed
+        mean = (train["average_avoidance_rate"] + random["average_avoidance_rate"]) / 2
+        assert last["average_avoidance_rate"] == pytest.approx(mean)
+        assert last["side_collisions"] == train["side_collisions"] + random["side_collisions"]
+        assert trainer._eval_envs["train"].base_env.config.layout == "train"
+        # the final evaluation stays on the configured layout
+        trainer.evaluate(1)
+        assert trainer.eval_env.base_env.config.layout == "random"
+        logged = trainer.out / "csv" / "scalars" / "eval"
+        assert (logged / "train" / "average_avoidance_rate.csv").is_file()
+        assert (logged / "random" / "average_distance_m.csv").is_file()
+    finally:
+        trainer.close()
+
+
+@pytest.mark.parametrize(
+    ("layouts", "match"),
+    [
+        (["train", "rearranged"], "'rearranged' is a test corridor"),
+        (["train", "7-5-8"], r"eval\.layouts: unknown '7-5-8'; accepted: \['train', 'shuffled', 'random'\]"),
+        ([], "eval.layouts must be a non-empty list"),
+        (["train", "train"], "eval.layouts names a corridor twice"),
+    ],
+)
+def test_eval_layouts_refuses_test_and_unknown_corridors(tmp_path, layouts, match):
+    with pytest.raises(ValueError, match=match):
+        validate(smoke(tmp_path, **{"eval.layouts": layouts}))
+
+
 def test_learning_rates_decay_over_the_run_and_after_a_resume(tmp_path):
     changes = {"optim.lr_final_scale": 0.1, "optim.actor_lr": 1e-3, "optim.critic_lr": 2e-3}
     trainer = Trainer(smoke(tmp_path, "single", **changes, **{"collector.total_frames": 200}))

@@ -64,6 +64,8 @@ __all__ = [
 ]
 
 POLICY_DELAY = 2  # critic updates per actor (and target) update, as in TD3
+# eval.layouts: the periodic evaluation's rates and distance are the mean over its corridors
+PERIODIC_MEANS = ("success_rate", "average_distance_m", "average_avoidance_rate")
 MAX_SKIPPED_IN_A_ROW = 50  # non-finite updates in a row (VAE or TD3) before training stops with an error
 
 
@@ -273,7 +275,7 @@ class Trainer:
         self.counters, self.timing = Counters(), Timing()
         self.history: dict[str, list] = {"flight_reward": [], "flight_distance": [], "flight_passed": [], "eval": []}
         self.last_eval = self.best_eval = None
-        self.eval_env = None
+        self._eval_envs: dict = {}  # layout (None: the configured one) -> its evaluation env, built when first flown
         self.last_records: list = []
         self._skipped_in_a_row = {"vae": 0, "td3": 0}
         self._vae_lane: concurrent.futures.ThreadPoolExecutor | None = None  # see vae.concurrent
@@ -516,22 +518,44 @@ class Trainer:
         self._buffer_version += 1
 
     # ------------------------------------------------------------------------------------ eval
-    def evaluate(self, flights: int) -> dict:
+    @property
+    def eval_env(self):
+        """The evaluation env of the configured layout (``None`` before the first evaluation)."""
+        return self._eval_envs.get(None)
+
+    def evaluate(self, flights: int, layout: str | None = None) -> dict:
+        """Fly ``flights`` deterministic flights from the start line (seeds ``eval.seed``, ``eval.seed + 1``, ...)
+        on ``layout`` (default: the configured one) and summarise them."""
         with self.timing("eval"):
-            if self.eval_env is None:
-                self.eval_env = make_env(self.cfg, self.vae, seed=self.cfg.eval.seed)
+            if layout not in self._eval_envs:
+                self._eval_envs[layout] = make_env(self.cfg, self.vae, seed=self.cfg.eval.seed, layout=layout)
             seeds = range(self.cfg.eval.seed, self.cfg.eval.seed + flights)
-            records = fly_policy(self.eval_env, self.actor, seeds, progress=False)
+            records = fly_policy(self._eval_envs[layout], self.actor, seeds, progress=False)
             self.last_records = records
             return summarise(records, len(records[0].layout))
 
+    def _periodic_eval(self, flights: int) -> dict:
+        """The periodic evaluation: the configured layout, or with ``eval.layouts`` each of those corridors
+        (``flights`` flights each), summarised by the mean over them (counts summed) and kept per layout."""
+        layouts = self.cfg.eval.layouts
+        if layouts is None:
+            return self.evaluate(flights)
+        by_layout = {name: self.evaluate(flights, layout=name) for name in layouts}
+        summary = {k: float(np.mean([s[k] for s in by_layout.values()])) for k in PERIODIC_MEANS}
+        for k in ("flights", "side_collisions"):
+            summary[k] = sum(s[k] for s in by_layout.values())
+        summary["layouts"] = by_layout
+        return summary
+
     def _eval_and_keep_best(self, flights: int) -> dict:
-        summary = self.evaluate(flights)
+        summary = self._periodic_eval(flights)
         summary["frames"] = self.counters.frames
         self.last_eval = summary
         self.history["eval"].append(summary)
         for k in ("average_avoidance_rate", "average_distance_m", "success_rate", "side_collisions"):
             self.logger.log(f"eval/{k}", summary[k], self.counters.frames)
+            for name, part in summary.get("layouts", {}).items():
+                self.logger.log(f"eval/{name}/{k}", part[k], self.counters.frames)
         score = summary["average_avoidance_rate"] + 1e-3 * summary["average_distance_m"]
         if score > self.counters.best_eval:
             self.counters.best_eval = score
@@ -772,7 +796,7 @@ class Trainer:
         if self._vae_lane is not None:
             self._vae_lane.shutdown()
             self._vae_lane = None
-        for env in (self.env, self.eval_env):
+        for env in (self.env, *self._eval_envs.values()):
             if env is not None and not env.is_closed:
                 env.close()
 
