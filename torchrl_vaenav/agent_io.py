@@ -82,3 +82,21 @@ def save_agent(src: str | Path, dst: str | Path) -> Path:
     load_agent(src)  # refuse what would not fly
     payload = {k: data[k] for k in AGENT_KEYS if k in data}
     return save_checkpoint(dst, payload, kind=CHECKPOINT_KIND)
+
+
+def same_policy(a: str | Path, b: str | Path) -> bool:
+    """Whether two training checkpoints hold the same pilot: the same model, actor weights and VAE weights, so
+    that their test flights (deterministic, seeded) are the same flights. ``best.pt`` is often ``latest.pt``: the
+    periodic evaluation peaked at the end.
+
+    Raises:
+        CheckpointError: as :func:`load_agent`, for either file.
+    """
+    first, second = (load_checkpoint(p, kind=CHECKPOINT_KIND) for p in (a, b))
+    if first.get("model") != second.get("model"):
+        return False
+    for part in ("actor", "vae"):
+        x, y = first.get(part) or {}, second.get(part) or {}
+        if x.keys() != y.keys() or not all(torch.equal(x[k], y[k]) for k in x):
+            return False
+    return True

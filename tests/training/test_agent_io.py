@@ -62,3 +62,30 @@ def test_load_agent_rejects_other_checkpoints(tmp_path):
     )
     with pytest.raises(CheckpointError, match="does not match a 'stm' agent"):
         load_agent(bad)
+
+
+def test_same_policy_compares_the_actor_and_vae_weights(tmp_path):
+    from torchrl_vaenav.agent_io import same_policy
+
+    cfg = smoke(tmp_path, "single")
+    cfg.collector.total_frames = 200
+    trainer = Trainer(cfg)
+    trainer.run()
+    trainer.close()
+    latest = tmp_path / "single" / "latest.pt"
+    data = load_checkpoint(latest, kind=CHECKPOINT_KIND)
+    data.pop("sha256")
+    plain = {k: v for k, v in data.items() if k not in ("format", "version", "kind")}
+    # the same weights with other counters (as best.pt saved at the last evaluation): the same pilot
+    copy = save_checkpoint(
+        tmp_path / "copy.pt", {**plain, "counters": {**plain["counters"], "flights": 0}}, kind=CHECKPOINT_KIND
+    )
+    assert same_policy(latest, copy)
+    for part in ("actor", "vae"):
+        moved = dict(plain[part])
+        name = next(k for k, v in moved.items() if v.is_floating_point())
+        moved[name] = moved[name] + 1e-6
+        other = save_checkpoint(tmp_path / f"{part}.pt", {**plain, part: moved}, kind=CHECKPOINT_KIND)
+        assert not same_policy(latest, other), part
+    with pytest.raises(CheckpointError):
+        same_policy(latest, tmp_path / "missing.pt")
