@@ -411,7 +411,8 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None,
             "Each run's `best.pt` is the checkpoint with the highest Eq. 2 on its periodic evaluation (10 flights, "
             "start seeds 10000+, never the test seeds); `latest.pt` is where training ended. Both are flown on the "
             "same 100 test flights (`python recipes/evaluate.py RUN/best.pt ...`; `STUDY_BEST_LAYOUTS` in "
-            "scripts/study.sh). The tables above score `latest.pt`.",
+            "scripts/study.sh, which copies latest.pt's flights where `best.pt` holds the same pilot: equal actor "
+            "and VAE weights, so the same deterministic flights). The tables above score `latest.pt`.",
             "",
         ]
         for family, title in best:
