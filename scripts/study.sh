@@ -14,7 +14,8 @@
 #   STUDY_RUNS="mobilenet:0 mobilenet:1 mobilenet:2" STUDY_EXTRA="$B" bash scripts/study.sh
 #   STUDY_RUNS="stm:0 stm:1 stm:2" STUDY_TAG=mobilenet_budget STUDY_EXTRA="$B" bash scripts/study.sh
 #
-#   # also fly best.pt (the checkpoint chosen on the periodic evaluation, seeds 10000+) into eval_best/:
+#   # also fly best.pt (the checkpoint chosen on the periodic evaluation, seeds 10000+) into eval_best/; a best.pt
+#   # that holds latest.pt's pilot (agent_io.same_policy) gets a copy of latest.pt's flights instead:
 #   STUDY_BEST_LAYOUTS="train rearranged" bash scripts/study.sh
 #
 # Runs land in runs/study/<model><tag>__<seed> (STUDY_DIR=... another folder); evaluations in runs/study/<...>/eval/ (best.pt: eval_best/). `python recipes/report.py`
