@@ -75,6 +75,8 @@ BAD = [  # (field, value, message)
         0.5,
         r"collector\.exploration_final_scale \(0\.5\) must be at most collector\.exploration_scale \(0\.2\)",
     ),
+    ("eval.layouts", ["train", "rearranged"], "eval.layouts: 'rearranged' is a test corridor"),
+    ("eval.layouts", "train", r"eval\.layouts must be a non-empty list of \['train', 'shuffled', 'random'\] or null"),
     ("optim.lr_final_scale", -0.1, f"optim.lr_final_scale {NUMBER} >= 0"),
     ("optim.lr_final_scale", 1.5, r"optim\.lr_final_scale must be a share in \[0, 1\] of the learning rates"),
     ("collector.num_workers", 0, f"collector.num_workers {INTEGER} > 0"),
@@ -168,6 +170,8 @@ def test_every_field_has_a_bad_value():
         ("logger.group", None),
         ("logger.group", "sweep"),
         ("vae.freeze_after", None),
+        ("eval.layouts", ["train", "shuffled", "random"]),
+        ("optim.lr_final_scale", 0.0),
     ],
 )
 def test_good_values_are_kept_as_given(path, value):
