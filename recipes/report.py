@@ -14,7 +14,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from torchrl_vaenav.checkpoint import write_text_atomic
@@ -152,6 +152,7 @@ class RecipeBar:
     rearranged_strictly: bool  # "more than" (the paper protocol) rather than "at least"
     o9_passes: bool  # O9 passed in some train-corridor test flights
     randomised: bool = False  # trained with randomisation: held to RANDOM_BAR where flown on held-out random corridors
+    best: bool = False  # held with best.pt (a recipe whose product is its selected checkpoint), not latest.pt
 
 
 _BEST = RecipeBar("project's best recipe", 0.95, 32.0, 0.85, False, False)
@@ -159,12 +160,15 @@ _BEST_RANDOMISED = RecipeBar("project's best recipe", 0.95, 32.0, 0.85, False, F
 _PAPER = RecipeBar(
     "paper protocol", PAPER_TRAIN["stm"][1], PAPER_TRAIN["stm"][0], PAPER_REARRANGED_STM_RATE, True, True
 )
+_PAPER_SELECTED = replace(_PAPER, best=True)
 RECIPE_BARS = {
     "stm_paper": _PAPER,
     # the paper protocol with a VAE that reconstructs the depth within 4 m (results/vae_near4)
     "stm_papernear": _PAPER,
     # papernear with the TD3 learning rates decaying to a tenth over the run
     "stm_papernearlr": _PAPER,
+    # papernear with best.pt chosen on a periodic evaluation over the train corridor and shuffled corridors
+    "stm_papernearsel": _PAPER_SELECTED,
     "stm_best": _BEST,
     "stm_shuffled": _BEST_RANDOMISED,
     "stm_mixed": _BEST_RANDOMISED,
@@ -195,7 +199,8 @@ def _verdict(value: float, bar: float, *, strictly: bool = False, unit: str = "%
 
 def _recipe_line(groups, group: str, bar: RecipeBar, label: str) -> str | None:
     """The bars of one recipe group, over the runs ``groups[group]`` holds; ``None`` when none was flown."""
-    train, rearranged = _rate(groups, group, "train"), _rate(groups, group, "rearranged")
+    prefix = BEST if bar.best else ""
+    train, rearranged = _rate(groups, group, prefix + "train"), _rate(groups, group, prefix + "rearranged")
     if not train and not rearranged:
         return None
     parts = []
@@ -207,7 +212,7 @@ def _recipe_line(groups, group: str, bar: RecipeBar, label: str) -> str | None:
             f"{bar.train_distance} m: {_verdict(dist.iqm.point, bar.train_distance, unit='m')})"
         )
         if bar.o9_passes:
-            rows = [s for r in groups[group] if (s := run_summary(r, "train")) and "times_avoided" in s]
+            rows = [s for r in groups[group] if (s := run_summary(r, prefix + "train")) and "times_avoided" in s]
             passes, flights = sum(s["times_avoided"][-1] for s in rows), sum(s["flights"] for s in rows)
             met = "met" if passes else "missed"
             parts.append(f"O9 passed in {passes} of {flights} test flights (bar: some: {met})")
@@ -217,7 +222,7 @@ def _recipe_line(groups, group: str, bar: RecipeBar, label: str) -> str | None:
             f"rearranged corridor Eq. 2 IQM {100 * r:.1f}% (bar {'more than' if strictly else 'at least'} "
             f"{100 * bar.rearranged_rate:.0f}%: {_verdict(r, bar.rearranged_rate, strictly=strictly)})"
         )
-    held_out = _rate(groups, group, "random") if bar.randomised else None
+    held_out = _rate(groups, group, prefix + "random") if bar.randomised else None
     if held_out:
         r, d, n = held_out[0].iqm.point, held_out[1].iqm.point, held_out[0].seeds
         few = "" if n >= SEEDS_ASKED else f", the bar asks for {SEEDS_ASKED}"
@@ -228,7 +233,8 @@ def _recipe_line(groups, group: str, bar: RecipeBar, label: str) -> str | None:
         )
     seeds = max(x[0].seeds for x in (train, rearranged) if x)
     asked = "" if seeds >= SEEDS_ASKED else f"; the bars ask for {SEEDS_ASKED}"
-    return f"- {group}{label} (bars of the {bar.protocol}), {seeds} seed(s){asked}: {'; '.join(parts)}."
+    held = ", held with best.pt" if bar.best else ""
+    return f"- {group}{label} (bars of the {bar.protocol}{held}), {seeds} seed(s){asked}: {'; '.join(parts)}."
 
 
 def _recipe_bars(groups) -> list[str]:

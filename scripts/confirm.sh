@@ -31,6 +31,9 @@
 #          --poses spread --layout random train --depth-range 4`)
 #   alllr, papernearlr  all and papernear with the TD3 learning rates decaying linearly to a tenth over the run
 #          (optim.lr_final_scale=0.1): late updates move the policy less
+#   papernearsel  papernear with best.pt chosen on a periodic evaluation over the train corridor and shuffled
+#          corridors (eval.layouts=[train,shuffled]; the training and the reward stay the paper's), held to the
+#          paper protocol's bars with best.pt
 # A third argument names the model (default stm: single, continuous, stm), for the ordering under one recipe:
 #
 #   OMP_NUM_THREADS=1 bash scripts/confirm.sh paper 0 continuous &
@@ -43,7 +46,7 @@
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all|allnear|alllr|papernearlr"
+recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all|allnear|alllr|papernearlr|papernearsel"
 usage="usage: scripts/confirm.sh $recipes SEED [stm|continuous|single]"
 recipe=${1:?$usage}
 seed=${2:?$usage}
@@ -61,6 +64,7 @@ PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 case $recipe in
     paper | papernear) LEVERS=$PAPER ;;
     papernearlr) LEVERS="$PAPER optim.lr_final_scale=0.1" ;;
+    papernearsel) LEVERS="$PAPER eval.layouts=[train,shuffled]" ;;
     best) LEVERS="$PAPER env.start_spread=0.5" ;;
     shuffled) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled" ;;
     mixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled env.train_share=0.5" ;;

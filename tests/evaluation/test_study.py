@@ -284,3 +284,21 @@ def test_report_gives_the_bars_over_the_first_three_seeds_beside_all_seeds(tmp_p
     # seeds 0-2: three seeds, nothing trimmed: (36 + 12 + 36) / 3 = 28.0 m
     assert first.startswith("- stm_papernear, seeds 0, 1, 2 of 4 (the bars' 3) (bars of the paper protocol), 3 seed(s)")
     assert "distance IQM 28.0 m (bar 22.6 m: met)" in first and "O9 passed in 8 of 12 test flights" in first
+
+
+def test_a_selection_recipe_is_held_to_its_bars_with_best_pt(tmp_path):
+    """stm_papernearsel's product is the checkpoint its periodic evaluation chose: its bars read eval_best/, the
+    flights of best.pt, where the other recipes' bars read latest.pt's eval/."""
+    runs = tmp_path / "runs"
+    for seed in range(3):
+        run = fake_run(runs, f"stm_papernearsel__{seed}", "stm", [3] * 4)  # latest.pt: stopped at O3
+        (run / "eval_best").mkdir()
+        for stem, layout in (("train", TRAIN), ("rearranged", REARRANGED)):
+            flights = records_to_json({"stm": records([9] * 4, layout)})  # best.pt: every flight finishes
+            (run / "eval_best" / f"{stem}.records.json").write_text(flights)
+    out = tmp_path / "results.md"
+    run_report("--collect", runs, "--study", tmp_path / "study", "--out", out, "--img", tmp_path / "img", "-d0")
+    (line,) = [line for line in out.read_text().splitlines() if line.startswith("- stm_papernearsel")]
+    assert line.startswith("- stm_papernearsel (bars of the paper protocol, held with best.pt), 3 seed(s): ")
+    assert "train corridor Eq. 2 IQM 100.0% (bar 86.4%: met), distance IQM 36.0 m" in line
+    assert "O9 passed in 12 of 12 test flights" in line and "rearranged corridor Eq. 2 IQM 100.0%" in line
