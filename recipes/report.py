@@ -169,6 +169,8 @@ RECIPE_BARS = {
     "stm_papernearlr": _PAPER,
     # papernear with best.pt chosen on a periodic evaluation over the train corridor and shuffled corridors
     "stm_papernearsel": _PAPER_SELECTED,
+    # papernearsel with exploration noise decaying from 0.4 to 0.1 over the run
+    "stm_papernearexp": _PAPER_SELECTED,
     "stm_best": _BEST,
     "stm_shuffled": _BEST_RANDOMISED,
     "stm_mixed": _BEST_RANDOMISED,

@@ -34,6 +34,10 @@
 #   papernearsel  papernear with best.pt chosen on a periodic evaluation over the train corridor and shuffled
 #          corridors (eval.layouts=[train,shuffled]; the training and the reward stay the paper's), held to the
 #          paper protocol's bars with best.pt
+#   papernearexp  papernearsel with exploration noise twice as strong at first, decaying to half the default over
+#          the run (collector.exploration_scale=0.4 collector.exploration_final_scale=0.1): more varied approaches
+#          to every obstacle early, cleaner flights late; the selection does not change the training, so latest.pt
+#          is the exploration lever alone
 # A third argument names the model (default stm: single, continuous, stm), for the ordering under one recipe:
 #
 #   OMP_NUM_THREADS=1 bash scripts/confirm.sh paper 0 continuous &
@@ -46,7 +50,7 @@
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all|allnear|alllr|papernearlr|papernearsel"
+recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all|allnear|alllr|papernearlr|papernearsel|papernearexp"
 usage="usage: scripts/confirm.sh $recipes SEED [stm|continuous|single]"
 recipe=${1:?$usage}
 seed=${2:?$usage}
@@ -65,6 +69,7 @@ case $recipe in
     paper | papernear) LEVERS=$PAPER ;;
     papernearlr) LEVERS="$PAPER optim.lr_final_scale=0.1" ;;
     papernearsel) LEVERS="$PAPER eval.layouts=[train,shuffled]" ;;
+    papernearexp) LEVERS="$PAPER eval.layouts=[train,shuffled] collector.exploration_scale=0.4 collector.exploration_final_scale=0.1" ;;
     best) LEVERS="$PAPER env.start_spread=0.5" ;;
     shuffled) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled" ;;
     mixed) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled env.train_share=0.5" ;;
