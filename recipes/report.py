@@ -171,6 +171,12 @@ RECIPE_BARS = {
     "stm_papernearsel": _PAPER_SELECTED,
     # papernearsel with exploration noise decaying from 0.4 to 0.1 over the run
     "stm_papernearexp": _PAPER_SELECTED,
+    # papernearsel with exploration noise of 0.4 over the whole run
+    "stm_papernearhi": _PAPER_SELECTED,
+    # papernearsel with half of each TD3 batch mirrored (optim.mirror=0.5)
+    "stm_papernearmir": _PAPER_SELECTED,
+    # papernearsel with Ornstein-Uhlenbeck exploration noise of scale 0.3
+    "stm_papernearou": _PAPER_SELECTED,
     "stm_best": _BEST,
     "stm_shuffled": _BEST_RANDOMISED,
     "stm_mixed": _BEST_RANDOMISED,

@@ -2,10 +2,13 @@
 
     python recipes/vae_depth.py results/vae_spread/vae.pt results/vae_shuffled/vae.pt
     python recipes/vae_depth.py A.pt B.pt --layouts train rearranged --frames 600 --seed 123 --out table.md
+    python recipes/vae_depth.py results/vae_near4/vae.pt --layouts train --mirror --depth-range 4
 
 The frames come from noisy scripted flights (``collect_frames``: the views a pilot meets), rendered once per
 corridor and shared by every VAE; the error is the mean absolute depth error (m) of the frames whose next
-obstacle lies within 4 m, per obstacle, and over all of them. Prints a Markdown table (and writes it to --out).
+obstacle lies within 4 m, per obstacle, and over all of them (against the depth clipped at --depth-range, for a
+VAE fitted to reconstruct that). With --mirror, each corridor's frames are scored a second time flipped left-right
+(pixels and depth): the frames that ``optim.mirror`` encodes. Prints a Markdown table (and writes it to --out).
 A training checkpoint holds its VAE too: pass ``runs/.../latest.pt`` to score the VAE a run trained.
 """
 
@@ -17,6 +20,7 @@ from pathlib import Path
 
 import torch
 
+from torchrl_vaenav import keys
 from torchrl_vaenav.agent_io import CHECKPOINT_KIND
 from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, load_vae, vae_from_state, write_text_atomic
 from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle
@@ -46,9 +50,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=600, help="frames per corridor")
     parser.add_argument("--seed", type=int, default=123, help="seed of the scripted flights' noise")
     parser.add_argument("--out", type=Path, default=None, help="also write the table here (.md)")
+    parser.add_argument("--mirror", action="store_true", help="also score the frames flipped left-right")
+    parser.add_argument("--depth-range", type=float, default=None, help="score against the depth clipped at M m")
     args = parser.parse_args(argv)
     if args.frames < 1:
         parser.error(f"--frames must be at least 1, got {args.frames}")
+    if args.depth_range is not None and not 0 < args.depth_range <= 10:
+        parser.error(f"--depth-range must lie in (0, 10] m (the camera's far plane is 10 m), got {args.depth_range}")
     for layout in args.layouts:
         try:
             parse_order(layout)
@@ -72,13 +80,19 @@ def main(argv: list[str] | None = None) -> int:
     ]
     for layout in args.layouts:
         frames = collect_frames(args.frames, layout=layout, seed=args.seed, progress=False)
-        for name, vae in vaes.items():
-            with torch.no_grad():
-                errors = depth_error_by_obstacle(vae, frames)
-            cells = [f"{errors[i]['depth_error_m']:.2f}" if i in errors else "-" for i in range(1, 10)]
-            count = sum(e["frames"] for e in errors.values())
-            mean = sum(e["depth_error_m"] * e["frames"] for e in errors.values()) / max(count, 1)
-            lines.append(f"| {layout} | {name} | " + " | ".join(cells) + f" | {mean:.3f} ({count}) |")
+        views = [(layout, frames)]
+        if args.mirror:
+            flipped = frames.clone()
+            flipped[keys.PIXELS], flipped[keys.DEPTH] = frames[keys.PIXELS].flip(-1), frames[keys.DEPTH].flip(-1)
+            views.append((f"{layout}, mirrored", flipped))
+        for label, view in views:
+            for name, vae in vaes.items():
+                with torch.no_grad():
+                    errors = depth_error_by_obstacle(vae, view, depth_range=args.depth_range)
+                cells = [f"{errors[i]['depth_error_m']:.2f}" if i in errors else "-" for i in range(1, 10)]
+                count = sum(e["frames"] for e in errors.values())
+                mean = sum(e["depth_error_m"] * e["frames"] for e in errors.values()) / max(count, 1)
+                lines.append(f"| {label} | {name} | " + " | ".join(cells) + f" | {mean:.3f} ({count}) |")
     text = "\n".join(lines) + "\n"
     print(text, end="")
     if args.out is not None:

@@ -38,6 +38,14 @@
 #          the run (collector.exploration_scale=0.4 collector.exploration_final_scale=0.1): more varied approaches
 #          to every obstacle early, cleaner flights late; the selection does not change the training, so latest.pt
 #          is the exploration lever alone
+#   papernearhi  papernearsel with exploration noise twice the default over the whole run
+#          (collector.exploration_scale=0.4): papernearexp without its decay
+#   papernearmir  papernearsel with half of each TD3 batch mirrored (optim.mirror=0.5: the frames flipped
+#          left-right, the lateral IMU values and vy negated): the flights and the reward stay the paper's, the
+#          learner also sees the corridor with every obstacle on the other side
+#   papernearou  papernearsel with Ornstein-Uhlenbeck exploration noise of scale 0.3 (collector.exploration=ou
+#          collector.exploration_scale=0.3: temporally correlated, so training flights drift sideways and reach
+#          every obstacle from more places than independent noise lets them)
 # A third argument names the model (default stm: single, continuous, stm), for the ordering under one recipe:
 #
 #   OMP_NUM_THREADS=1 bash scripts/confirm.sh paper 0 continuous &
@@ -50,7 +58,7 @@
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all|allnear|alllr|papernearlr|papernearsel|papernearexp"
+recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all|allnear|alllr|papernearlr|papernearsel|papernearexp|papernearhi|papernearmir|papernearou"
 usage="usage: scripts/confirm.sh $recipes SEED [stm|continuous|single]"
 recipe=${1:?$usage}
 seed=${2:?$usage}
@@ -69,6 +77,9 @@ case $recipe in
     paper | papernear) LEVERS=$PAPER ;;
     papernearlr) LEVERS="$PAPER optim.lr_final_scale=0.1" ;;
     papernearsel) LEVERS="$PAPER eval.layouts=[train,shuffled]" ;;
+    papernearhi) LEVERS="$PAPER eval.layouts=[train,shuffled] collector.exploration_scale=0.4" ;;
+    papernearmir) LEVERS="$PAPER eval.layouts=[train,shuffled] optim.mirror=0.5" ;;
+    papernearou) LEVERS="$PAPER eval.layouts=[train,shuffled] collector.exploration=ou collector.exploration_scale=0.3" ;;
     papernearexp) LEVERS="$PAPER eval.layouts=[train,shuffled] collector.exploration_scale=0.4 collector.exploration_final_scale=0.1" ;;
     best) LEVERS="$PAPER env.start_spread=0.5" ;;
     shuffled) LEVERS="$PAPER env.start_spread=0.5 env.layout=shuffled" ;;

@@ -79,6 +79,8 @@ BAD = [  # (field, value, message)
     ("eval.layouts", "train", r"eval\.layouts must be a non-empty list of \['train', 'shuffled', 'random'\] or null"),
     ("optim.lr_final_scale", -0.1, f"optim.lr_final_scale {NUMBER} >= 0"),
     ("optim.lr_final_scale", 1.5, r"optim\.lr_final_scale must be a share in \[0, 1\] of the learning rates"),
+    ("optim.mirror", 1.5, r"optim\.mirror must be a share in \[0, 1\] of each TD3 batch"),
+    ("optim.mirror", True, f"optim.mirror {NUMBER} >= 0"),
     ("collector.num_workers", 0, f"collector.num_workers {INTEGER} > 0"),
     (
         "collector.num_workers",
@@ -172,6 +174,7 @@ def test_every_field_has_a_bad_value():
         ("vae.freeze_after", None),
         ("eval.layouts", ["train", "shuffled", "random"]),
         ("optim.lr_final_scale", 0.0),
+        ("optim.mirror", 1.0),
     ],
 )
 def test_good_values_are_kept_as_given(path, value):

@@ -127,6 +127,10 @@ class OptimConfig:
     # the actor's and critics' learning rates decay linearly from actor_lr / critic_lr to this share of them over
     # collector.total_frames (re-applied on resume); null keeps them constant. Late updates move the policy less
     lr_final_scale: float | None = None
+    # share of each TD3 batch replaced by its mirror image (y -> -y: the frames flipped left-right and encoded, the
+    # lateral IMU values and vy negated; torchrl_vaenav.transforms.mirror), in [0, 1]; 0 trains on the flights as
+    # flown. The training env then also builds state_mirror (one more VAE encode per frame), which the buffer keeps
+    mirror: float = 0.0
 
 
 @dataclass
@@ -261,6 +265,16 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if cfg.vae.batch_size > cfg.replay_buffer.capacity:
         raise ValueError(f"vae.batch_size ({cfg.vae.batch_size}) is larger than replay_buffer.capacity")
     _validate_optim(cfg.optim)
+    if cfg.optim.mirror > 0 and not MODELS[cfg.model.name].uses_vae:
+        raise ValueError(
+            f"optim.mirror mirrors the VAE's latent state of single, continuous and stm; model.name is "
+            f"{cfg.model.name!r}: set optim.mirror=0"
+        )
+    if cfg.optim.mirror > 0 and cfg.vae.refresh_every is not None:
+        raise ValueError(
+            "optim.mirror keeps mirrored states that vae.refresh_every would not re-encode: set vae.refresh_every=null "
+            "or optim.mirror=0"
+        )
     if cfg.optim.compile and MODELS[cfg.model.name].front not in ("identity", "lstm"):
         raise ValueError(
             f"optim.compile=true runs the losses of the latent models (single, continuous, stm); model.name is "
@@ -428,6 +442,9 @@ def _validate_optim(optim: OptimConfig) -> None:
     _flag("optim.compile", optim.compile)
     for name in ("policy_noise", "noise_clip"):  # TD3's target policy smoothing (std, clip), action units
         _positive(f"optim.{name}", getattr(optim, name), allow_zero=True)
+    _positive("optim.mirror", optim.mirror, allow_zero=True)
+    if optim.mirror > 1:
+        raise ValueError(f"optim.mirror must be a share in [0, 1] of each TD3 batch, got {optim.mirror!r}")
     if optim.lr_final_scale is not None:
         _positive("optim.lr_final_scale", optim.lr_final_scale, allow_zero=True)
         if optim.lr_final_scale > 1:

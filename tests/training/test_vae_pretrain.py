@@ -81,7 +81,7 @@ def test_fit_vae_recipe(tmp_path):
     assert isinstance(load_vae(tmp_path / "vae.pt"), ConvVAE)
     # recipes/vae_depth.py scores it (and compares it with others) on shared held-out frames
     table = tmp_path / "depth.md"
-    args = [str(tmp_path / "vae.pt"), "--frames", "24", "--layouts", "train", "--out", str(table)]
+    args = [str(tmp_path / "vae.pt"), "--frames", "24", "--layouts", "train", "--mirror", "--out", str(table)]
     depth = subprocess.run(
         [sys.executable, "recipes/vae_depth.py", *args],
         cwd=ROOT,
@@ -92,9 +92,13 @@ def test_fit_vae_recipe(tmp_path):
     assert depth.returncode == 0, depth.stderr
     row = next(line for line in table.read_text().splitlines() if line.startswith("| train |"))
     assert row.startswith(f"| train | {tmp_path / 'vae.pt'} | ") and row.endswith("(24) |")
+    rows = table.read_text().splitlines()
+    mirrored = next(line for line in rows if line.startswith("| train, mirrored |"))
+    assert mirrored.endswith("(24) |") and mirrored != row.replace("| train |", "| train, mirrored |")
     for bad, message in (
         (["--layouts", "maze"], "--layouts: unknown layout 'maze'"),
         (["--frames", "0"], "--frames must be at least 1"),
+        (["--depth-range", "0"], "--depth-range must lie in"),
         ([str(tmp_path / "losses.csv")], "losses.csv: checkpoint"),
     ):
         out = subprocess.run(

@@ -47,10 +47,11 @@ def make_base_env(
     )
 
 
-def make_state_transforms(cfg: TrainConfig, vae: ConvVAE | None) -> Compose:
+def make_state_transforms(cfg: TrainConfig, vae: ConvVAE | None, *, training: bool = False) -> Compose:
     """The model's state construction (:func:`~torchrl_vaenav.transforms.make_transforms`), then
-    ``InitTracker`` and ``RewardSum``."""
-    stack = make_transforms(cfg.model.name, vae, frames=cfg.model.frames)  # alive while its steps move over
+    ``InitTracker`` and ``RewardSum``. A ``training`` env with ``optim.mirror`` also builds ``state_mirror``."""
+    mirror = training and cfg.optim.mirror > 0
+    stack = make_transforms(cfg.model.name, vae, frames=cfg.model.frames, mirror=mirror)  # alive while its steps move
     return Compose(*stack, InitTracker(), RewardSum())
 
 
@@ -63,7 +64,8 @@ def make_env(
     layout_seed: int | None = None,
     training: bool = False,
 ) -> TransformedEnv:
-    """``CorridorEnv`` with the model's state construction, ``InitTracker`` and ``RewardSum``.
+    """``CorridorEnv`` with the model's state construction, ``InitTracker`` and ``RewardSum`` (see
+    :func:`make_base_env` and :func:`make_state_transforms` for what ``training`` changes).
 
     Examples:
         >>> from torchrl_vaenav.config import TrainConfig
@@ -73,4 +75,4 @@ def make_env(
         torch.Size([4, 42])
     """
     base = make_base_env(cfg, seed, layout=layout, layout_seed=layout_seed, training=training)
-    return TransformedEnv(base, make_state_transforms(cfg, vae))
+    return TransformedEnv(base, make_state_transforms(cfg, vae, training=training))

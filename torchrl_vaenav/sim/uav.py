@@ -18,6 +18,9 @@ import numpy as np
 
 G = 9.81  # m/s^2
 IMU_NOISE_STD = np.array([0.02] * 3 + [0.1] * 3 + [0.005] * 4, dtype=np.float64)
+# The IMU reading of the mirror-image flight (y -> -y about the corridor's centre plane): v_y and a_y change sign,
+# and so does the quaternion's x (the tilt axis z x t = (-t_y, t_x, 0) turns into (t_y, t_x, 0), the angle stays)
+IMU_MIRROR_SIGN = np.array([1, -1, 1, 1, -1, 1, 1, -1, 1, 1], dtype=np.float32)
 
 
 def velocity_step(v: np.ndarray, v_cmd: np.ndarray, dt: float, tau: float) -> np.ndarray:

@@ -31,6 +31,7 @@ from torchrl_vaenav import keys
 from torchrl_vaenav.checkpoint import write_dir_atomic
 from torchrl_vaenav.models import ModelSpec
 from torchrl_vaenav.models.vae import Encoder
+from torchrl_vaenav.transforms.mirror import mirrored
 
 IS_INIT = "is_init"
 WORKER = "worker"  # int64 [1]: which of the collector's envs produced the transition
@@ -42,9 +43,21 @@ DUMP_RECORD_KEYS = ("dump", "frames", "length", "write_count", "capacity", "file
 STEPS = "steps_to_next_obs"  # MultiStep's output, which TorchRL's TD(0) target reads: gamma ** steps
 
 
-def loss_keys(spec: ModelSpec, *, n_steps: int = 1) -> list:
-    """What TD3Loss reads from a sample (with n-step returns, also how many steps its next state lies ahead)."""
-    return [spec.state_key, keys.ACTION, ("next", spec.state_key), *DONE_KEYS, *([STEPS] if n_steps > 1 else [])]
+def _mirror_keys(spec: ModelSpec, mirror: bool) -> list:
+    return [mirrored(spec.state_key), ("next", mirrored(spec.state_key))] if mirror else []
+
+
+def loss_keys(spec: ModelSpec, *, n_steps: int = 1, mirror: bool = False) -> list:
+    """What TD3Loss reads from a sample (with n-step returns, also how many steps its next state lies ahead; with
+    ``mirror``, the mirrored states that :func:`~torchrl_vaenav.transforms.mirror.mirror_share` swaps in)."""
+    return [
+        spec.state_key,
+        keys.ACTION,
+        ("next", spec.state_key),
+        *DONE_KEYS,
+        *([STEPS] if n_steps > 1 else []),
+        *_mirror_keys(spec, mirror),
+    ]
 
 
 def n_step_returns(batch: TensorDictBase, *, gamma: float, n_steps: int) -> TensorDictBase:
@@ -65,13 +78,14 @@ def n_step_returns(batch: TensorDictBase, *, gamma: float, n_steps: int) -> Tens
     return out
 
 
-def buffer_keys(spec: ModelSpec, *, n_steps: int = 1) -> list:
-    """What the buffer keeps: pixels and depth once, the losses' inputs, episode starts, the worker."""
+def buffer_keys(spec: ModelSpec, *, n_steps: int = 1, mirror: bool = False) -> list:
+    """What the buffer keeps: pixels and depth once, the losses' inputs (with ``mirror``, the mirrored states
+    too), episode starts, the worker."""
     common = [keys.PIXELS, keys.DEPTH, keys.IMU, keys.ACTION, IS_INIT, WORKER, *DONE_KEYS]
     if n_steps > 1:
         common.append(STEPS)
     if spec.features:
-        return [*common, spec.state_key, ("next", spec.state_key)]
+        return [*common, spec.state_key, ("next", spec.state_key), *_mirror_keys(spec, mirror)]
     return [*common, ("next", keys.PIXELS)]
 
 
@@ -81,9 +95,11 @@ def make_replay_buffer(capacity: int) -> TensorDictReplayBuffer:
     return TensorDictReplayBuffer(storage=LazyTensorStorage(capacity))
 
 
-def store(buffer: TensorDictReplayBuffer, batch: TensorDictBase, spec: ModelSpec, *, n_steps: int = 1) -> int:
+def store(
+    buffer: TensorDictReplayBuffer, batch: TensorDictBase, spec: ModelSpec, *, n_steps: int = 1, mirror: bool = False
+) -> int:
     """Write a flat collector batch, keeping only :func:`buffer_keys`, depth as float16."""
-    kept = batch.select(*buffer_keys(spec, n_steps=n_steps))
+    kept = batch.select(*buffer_keys(spec, n_steps=n_steps, mirror=mirror))
     kept[keys.DEPTH] = kept[keys.DEPTH].half()
     buffer.extend(kept)
     return kept.numel()

@@ -50,6 +50,7 @@ from torchrl_vaenav.run_logs import RunLogger
 from torchrl_vaenav.training import buffer as rb
 from torchrl_vaenav.training.buffer import DUMP_PREFIX, WORKER, loss_keys, refresh_states, sample_entries
 from torchrl_vaenav.training.collection import WorkerCollection
+from torchrl_vaenav.transforms.mirror import mirror_share
 
 __all__ = [
     "CHECKPOINT_KIND",
@@ -148,7 +149,7 @@ def make_collector(
         policy,
         make_base_env=functools.partial(make_base_env, cfg, training=True),
         make_env=functools.partial(_make_env_for, cfg),
-        transforms=functools.partial(make_state_transforms, cfg, vae),
+        transforms=functools.partial(make_state_transforms, cfg, vae, training=True),
         vae=vae,
         seeds=[int(s) for s in seeds],
         backend=cc.backend,
@@ -271,7 +272,11 @@ class Trainer:
                 generator=self.vae_rng,
             ).to(self.device)
         self.buffer: TensorDictReplayBuffer = rb.make_replay_buffer(cfg.replay_buffer.capacity)
-        self.td3_keys = loss_keys(self.spec, n_steps=cfg.optim.n_steps)
+        self.mirror = cfg.optim.mirror > 0  # the training env builds state_mirror, the buffer keeps it
+        self.td3_keys = loss_keys(self.spec, n_steps=cfg.optim.n_steps, mirror=self.mirror)
+        # which transitions of a TD3 batch are mirrored: a generator of its own, so that the TD3 noise draws are
+        # those of a run without optim.mirror
+        self.mirror_rng = torch.Generator().manual_seed(cfg.seed + 2)
         self.counters, self.timing = Counters(), Timing()
         self.history: dict[str, list] = {"flight_reward": [], "flight_distance": [], "flight_passed": [], "eval": []}
         self.last_eval = self.best_eval = None
@@ -321,7 +326,11 @@ class Trainer:
                 "flight_passed": list(self.history["flight_passed"]),
                 "eval": [json.dumps(e) for e in self.history["eval"]],
             },
-            "rng": {"torch": torch.get_rng_state(), "env": self.env.base_env.rng_state()},
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "env": self.env.base_env.rng_state(),
+                "mirror": self.mirror_rng.get_state(),
+            },
         }
         if self.vae is not None:
             payload["rng"]["vae"] = self.vae_rng.get_state()
@@ -358,6 +367,8 @@ class Trainer:
             "eval": [json.loads(e) for e in data["history"]["eval"]],
         }
         torch.set_rng_state(data["rng"]["torch"])
+        if "mirror" in data["rng"]:  # absent in checkpoints made before optim.mirror existed
+            self.mirror_rng.set_state(data["rng"]["mirror"])
         if self.vae is not None and "vae" in data["rng"]:  # absent in checkpoints made before it existed
             self.vae_rng.set_state(data["rng"]["vae"])
         self.env.base_env.set_rng_state(data["rng"]["env"])
@@ -394,7 +405,7 @@ class Trainer:
             )
             return
         try:
-            keys_ = rb.buffer_keys(self.spec, n_steps=self.cfg.optim.n_steps)
+            keys_ = rb.buffer_keys(self.spec, n_steps=self.cfg.optim.n_steps, mirror=self.mirror)
             rb.load_buffer(self.buffer, self.out, record, frames=self.counters.frames, keys=keys_)
         except rb.BufferDumpError as err:
             self.buffer = rb.make_replay_buffer(self.cfg.replay_buffer.capacity)  # nothing half-loaded
@@ -470,7 +481,10 @@ class Trainer:
         return {f"vae_{k}": v.detach() for k, v in out.items()}
 
     def _td3_update(self) -> dict:
-        sample = sample_entries(self.buffer, self.cfg.replay_buffer.batch_size, self.td3_keys).to(self.device)
+        sample = sample_entries(self.buffer, self.cfg.replay_buffer.batch_size, self.td3_keys)
+        if self.mirror:
+            sample = mirror_share(sample, self.spec.state_key, self.cfg.optim.mirror, generator=self.mirror_rng)
+        sample = sample.to(self.device)
         q_loss, _ = self.loss.value_loss(sample)
         out = {"loss_qvalue": q_loss.detach()}
         self.counters.td3_updates += 1
@@ -603,7 +617,9 @@ class Trainer:
                 for data in collector:
                     self.timing.collect += time.perf_counter() - t_collect
                     data[WORKER] = collector.worker_ids(data)
-                    c.frames += rb.store(self.buffer, self._transitions(data).reshape(-1), self.spec, n_steps=n_steps)
+                    c.frames += rb.store(
+                        self.buffer, self._transitions(data).reshape(-1), self.spec, n_steps=n_steps, mirror=self.mirror
+                    )
                     self._buffer_version += 1
                     self._anneal(data.numel())
                     data = data.reshape(-1)
