@@ -91,6 +91,7 @@ def mirror_share(
     flags stay: the reward and the collisions are the same in the mirrored corridor.
 
     Raises:
+        ValueError: ``share`` outside [0, 1].
         KeyError: the sample lacks the mirrored states (a buffer filled without ``optim.mirror``).
     """
     if not 0 <= share <= 1:
