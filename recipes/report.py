@@ -191,6 +191,8 @@ RECIPE_BARS = {
     "stm_all": _BEST_RANDOMISED,
     # all with a VAE over random corridors and the train corridor that reconstructs the depth within 4 m
     "stm_allnear": _BEST_RANDOMISED,
+    # allnear with half of each TD3 batch mirrored (optim.mirror=0.5)
+    "stm_allnearmir": _BEST_RANDOMISED,
     # all with the TD3 learning rates decaying to a tenth over the run
     "stm_alllr": _BEST_RANDOMISED,
 }

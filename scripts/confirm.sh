@@ -46,6 +46,7 @@
 #   papernearou  papernearsel with Ornstein-Uhlenbeck exploration noise of scale 0.3 (collector.exploration=ou
 #          collector.exploration_scale=0.3: temporally correlated, so training flights drift sideways and reach
 #          every obstacle from more places than independent noise lets them)
+#   allnearmir  allnear with half of each TD3 batch mirrored (optim.mirror=0.5), as papernearmir
 # A third argument names the model (default stm: single, continuous, stm), for the ordering under one recipe:
 #
 #   OMP_NUM_THREADS=1 bash scripts/confirm.sh paper 0 continuous &
@@ -58,7 +59,7 @@
 # results/confirm --out docs/confirm.md --img docs/img/confirm` reports them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all|allnear|alllr|papernearlr|papernearsel|papernearexp|papernearhi|papernearmir|papernearou"
+recipes="paper|papernear|best|shuffled|mixed|random|randomvae|randommixed|randomboth|randommixedboth|all|allnear|alllr|papernearlr|papernearsel|papernearexp|papernearhi|papernearmir|papernearou|allnearmir"
 usage="usage: scripts/confirm.sh $recipes SEED [stm|continuous|single]"
 recipe=${1:?$usage}
 seed=${2:?$usage}
@@ -71,7 +72,7 @@ VAE=${SCREEN_VAE:-results/vae_spread/vae.pt}
 [[ $recipe == randomvae || $recipe == randommixed ]] && VAE=results/vae_random/vae.pt
 [[ $recipe == randomboth || $recipe == randommixedboth || $recipe == all || $recipe == alllr ]] && VAE=results/vae_both/vae.pt
 [[ $recipe == papernear* ]] && VAE=results/vae_near4/vae.pt
-[[ $recipe == allnear ]] && VAE=results/vae_bothnear4/vae.pt
+[[ $recipe == allnear || $recipe == allnearmir ]] && VAE=results/vae_bothnear4/vae.pt
 PAPER="env.finish=truncate vae.init=$VAE vae.train=false optim.n_steps=3"
 case $recipe in
     paper | papernear) LEVERS=$PAPER ;;
@@ -87,6 +88,7 @@ case $recipe in
     random | randomvae | randomboth) LEVERS="$PAPER env.start_spread=0.5 env.layout=random" ;;
     randommixed | randommixedboth) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.5" ;;
     all | allnear) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.34 env.shuffled_share=0.33" ;;
+    allnearmir) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.34 env.shuffled_share=0.33 optim.mirror=0.5" ;;
     alllr) LEVERS="$PAPER env.start_spread=0.5 env.layout=random env.train_share=0.34 env.shuffled_share=0.33 optim.lr_final_scale=0.1" ;;
     *) echo "scripts/confirm.sh: the recipe must be one of $recipes, got '$recipe'" >&2; exit 2 ;;
 esac
