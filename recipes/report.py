@@ -4,7 +4,8 @@
     python recipes/report.py --collect runs/study           # copy their small artifacts to results/study/
     python recipes/report.py                                # regenerate docs/results.md from results/study/
 
-``results/study/discussion.md`` (hand-written) is placed under the generated tables.
+``results/study/discussion.md`` (hand-written) is placed under the generated tables. ``--recipes`` (default
+``results/confirm``, ``none`` to leave out) adds the whole-corridor bars of scripts/confirm.sh's collected runs.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from torchrl_vaenav.evaluation.study import (
 )
 
 COMMAND = "python recipes/report.py"
+RECIPES_PAGE = Path("docs/confirm.md")  # the report of the recipe runs (--study results/confirm)
 ORDER = ["reference", "stm", "continuous", "single", "mobilenet"]
 # scripts/mobilenet.sh's budgets: the paper's 7,000 TD3 updates, and the default stm run's compute
 MOBILENET_PAPER_BUDGET, MOBILENET_EQUAL_TIME = "mobilenet_paper_budget", "mobilenet_equal_time"
@@ -367,7 +369,39 @@ def _options_table(options: Path) -> list[str]:
     ]
 
 
-def write_report(study: Path, out: Path, img: Path, options: Path | None = None, *, title: str = "Results") -> Path:
+def _recipes_section(recipes: Path, out: Path) -> list[str]:
+    """The whole-corridor bars of the recipe runs under ``recipes`` (scripts/confirm.sh, reported in full on
+    ``RECIPES_PAGE``), for a study page whose own runs train with TrainConfig's defaults."""
+    runs = load_study(recipes, on_skip=_warn)
+    if not runs:
+        raise FileNotFoundError(f"--recipes: {recipes} holds no runs; collect scripts/confirm.sh's runs first")
+    bars = _recipe_bars(groups_of(runs))
+    if not bars:
+        return []
+    page = os.path.relpath(RECIPES_PAGE, out.parent)
+    return [
+        "## The whole-corridor recipes",
+        "",
+        "The runs above train with `TrainConfig`'s defaults, the paper's method as its sections 3 and 4 specify it. "
+        f'The recipes of `scripts/confirm.sh` (docs/training.md, "Whole-corridor levers") are reported in full in '
+        f"[{RECIPES_PAGE.name}]({page}), from `{recipes}/`; their bars, each an IQM over seeds of 100 test flights "
+        "per corridor:",
+        "",
+        *bars[2:],
+    ]
+
+
+def write_report(
+    study: Path,
+    out: Path,
+    img: Path,
+    options: Path | None = None,
+    *,
+    title: str = "Results",
+    recipes: Path | None = None,
+) -> Path:
+    """The study's page at ``out``; ``recipes``, a second study folder of scripts/confirm.sh's runs, adds their
+    whole-corridor bars (skipped where it is ``study`` itself, whose own bars the page already gives)."""
     runs = load_study(study, on_skip=_warn)
     if not runs:
         raise FileNotFoundError(f"{study} holds no runs; run scripts/study.sh and --collect first")
@@ -405,6 +439,8 @@ def write_report(study: Path, out: Path, img: Path, options: Path | None = None,
     lines += [""]
     lines += _bars(groups)
     lines += _recipe_bars(groups)
+    if recipes is not None and recipes.resolve() != study.resolve():
+        lines += _recipes_section(recipes, out)
     families = [
         ("train", "Train corridor (Tables 5-8)"),
         ("rearranged", "Rearranged corridor 7-5-8-9-2-1-6-4-3 (Table 9)"),
@@ -524,16 +560,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--img", type=Path, default=Path("docs/img"))
     parser.add_argument("--options", type=Path, default=Path("results/options"), help="stale-latent option runs")
     parser.add_argument("--title", default="Results", help="the page's title")
+    parser.add_argument(
+        "--recipes",
+        default="results/confirm",
+        help="scripts/confirm.sh's collected runs, whose bars the page adds ('none': leave them out)",
+    )
     parser.add_argument("-d", "--depth-frames", type=int, default=600, help="frames for the depth error (0: skip)")
     args = parser.parse_args(argv)
     if args.depth_frames < 0:
         parser.error(f"--depth-frames must be non-negative, got {args.depth_frames}")
+    recipes = None if args.recipes == "none" else Path(args.recipes)
+    if recipes is not None and not recipes.is_dir():
+        parser.error(f"--recipes: {recipes} is not a folder (give the collected confirm runs, or 'none')")
     try:
         if args.collect is not None:
             if not args.collect.is_dir():
                 parser.error(f"--collect: {args.collect} is not a folder")
             _collect(args.collect, args.study, args.depth_frames)
-        path = write_report(args.study, args.out, args.img, args.options, title=args.title)
+        path = write_report(args.study, args.out, args.img, args.options, title=args.title, recipes=recipes)
     except (FileNotFoundError, ValueError, KeyError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

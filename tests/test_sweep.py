@@ -33,7 +33,12 @@ def test_joblib_sweep_then_report(tmp_path):
     assert sorted(p.name for p in runs.iterdir()) == ["single__0", "single__1"]
     study, out, img = tmp_path / "study", tmp_path / "results.md", tmp_path / "img"
     report = subprocess.run(
-        [sys.executable, "recipes/report.py", "--collect", runs, "--study", study, "--out", out, "--img", img, "-d0"],
+        [
+            *(sys.executable, "recipes/report.py", "--collect", runs, "--study", study, "--out", out, "--img", img),
+            "-d0",
+            "--recipes",
+            "none",
+        ],
         cwd=ROOT,
         capture_output=True,
         text=True,

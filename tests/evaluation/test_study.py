@@ -59,9 +59,11 @@ def fake_run(root, name, model, passed, *, hardware=None, updates=800, batch=128
 
 
 def run_report(*args) -> None:
-    """``recipes/report.py`` with ``args``, which must succeed."""
+    """``recipes/report.py`` with ``args``, which must succeed (without the repository's recipe runs unless
+    ``args`` names ``--recipes``)."""
+    recipes = () if "--recipes" in args else ("--recipes", "none")
     done = subprocess.run(
-        [sys.executable, "recipes/report.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=300
+        [sys.executable, "recipes/report.py", *recipes, *args], cwd=ROOT, capture_output=True, text=True, timeout=300
     )
     assert done.returncode == 0, done.stderr[-2000:]
 
@@ -238,7 +240,7 @@ def test_report_recipe_skips_damaged_runs(tmp_path):
     )
 
     def report(*extra):
-        args = ["recipes/report.py", *extra, "--study", study, "--out", out, "--img", img, "-d0"]
+        args = ["recipes/report.py", *extra, "--study", study, "--out", out, "--img", img, "-d0", "--recipes", "none"]
         done = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=300)
         assert done.returncode == 0, done.stderr[-2000:]
         return [line for line in done.stderr.splitlines() if line.startswith("warning:")]
@@ -302,3 +304,31 @@ def test_a_selection_recipe_is_held_to_its_bars_with_best_pt(tmp_path):
     assert line.startswith("- stm_papernearsel (bars of the paper protocol, held with best.pt), 3 seed(s): ")
     assert "train corridor Eq. 2 IQM 100.0% (bar 86.4%: met), distance IQM 36.0 m" in line
     assert "O9 passed in 12 of 12 test flights" in line and "rearranged corridor Eq. 2 IQM 100.0%" in line
+
+
+def test_the_study_page_adds_the_recipe_runs_bars(tmp_path):
+    """docs/results.md (TrainConfig's defaults) carries the whole-corridor bars of scripts/confirm.sh's runs,
+    read from their own folder; the recipes' page itself does not repeat them, and a wrong folder is refused."""
+    runs, recipes = tmp_path / "runs", tmp_path / "recipes"
+    fake_run(runs, "stm__0", "stm", [9, 9, 3, 1])
+    for seed in range(3):
+        fake_run(recipes, f"stm_paper__{seed}", "stm", [9, 9, 9, 0])
+    study, out, img = tmp_path / "study", tmp_path / "results.md", tmp_path / "img"
+    run_report("--collect", runs, "--study", study, "--out", out, "--img", img, "-d0", "--recipes", recipes)
+    text = out.read_text()
+    assert "## The whole-corridor recipes" in text and "## The whole-corridor bars" not in text
+    (line,) = [line for line in text.splitlines() if line.startswith("- stm_paper ")]
+    assert line.startswith("- stm_paper (bars of the paper protocol), 3 seed(s): train corridor Eq. 2 IQM 97.2%")
+    assert text.index("## The bars") < text.index("## The whole-corridor recipes") < text.index("## Train corridor")
+    # the recipes' own page: its bars once, under its own heading
+    page = tmp_path / "confirm.md"
+    run_report("--study", recipes, "--out", page, "--img", img, "-d0", "--recipes", recipes)
+    page_text = page.read_text()
+    assert "## The whole-corridor recipes" not in page_text and page_text.count("- stm_paper (bars") == 1
+    wrong = subprocess.run(
+        [sys.executable, "recipes/report.py", "--study", study, "--out", out, "--recipes", tmp_path / "nothing"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert wrong.returncode == 2 and "--recipes: " in wrong.stderr and "is not a folder" in wrong.stderr
