@@ -6,7 +6,7 @@
 #   OMP_NUM_THREADS=1 bash scripts/screen.sh 0 &  OMP_NUM_THREADS=1 bash scripts/screen.sh 1 &
 #
 # Runs land in runs/screens/stm_s10k[_<lever>]__<seed>; `python recipes/report.py --collect runs/screens
-# --study results/screens --out docs/screens.md --img docs/img/screens` reports them.
+# --study results/screens --out docs/screens.md --img docs/img/screens --recipes none` reports them.
 # SCREENS picks levers (default: all but bestshuf, bestlate and papershufvae, in the order below). The frozen-VAE
 # levers use the committed results/vae_spread/vae.pt (python recipes/fit_vae.py --poses spread --out results/vae_spread
 # remakes it), papershufvae results/vae_shuffled/vae.pt (the same with --layout shuffled: poses over corridors of
