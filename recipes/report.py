@@ -15,7 +15,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from torchrl_vaenav.checkpoint import write_text_atomic
@@ -198,6 +198,39 @@ RECIPE_BARS = {
     # all with the TD3 learning rates decaying to a tenth over the run
     "stm_alllr": _BEST_RANDOMISED,
 }
+# The two recipes the report sets side by side (issue: "paper protocol" and "the project's best recipe")
+HEADLINE_RECIPES = (("paper protocol", "stm_papernearmir"), ("project's best recipe", "stm_allnear"))
+# What each configuration key a recipe changes does, read against the paper (sections 3 and 4; TrainConfig's
+# defaults are the paper's method). Keys that change how a run is logged or computed, not what it learns, are
+# in _BOOKKEEPING and not listed.
+DEPARTURES = {
+    "env.layout": "training corridors other than the paper's fixed train corridor",
+    "env.start_spread": "a share of the training flights starts before a random obstacle slot, not at the start line",
+    "env.train_share": "a share of the training resets on the train corridor",
+    "env.shuffled_share": "a share of the training resets on the train corridor's obstacles in a new order",
+    "env.finish": "the finish ends a flight as a truncation (the target bootstraps), the end wall out of the camera's "
+    "range; the rewards are Table 3's",
+    "vae.init": "the VAE is fitted before RL and loaded from this file (recipes/fit_vae.py: frames rendered from poses "
+    "spread over corridors, no policy)",
+    "vae.train": "the VAE is frozen during RL (the paper trains it alongside the agent)",
+    "optim.n_steps": "n-step TD targets (the paper: 1-step)",
+    "optim.mirror": "a share of each TD3 batch is the mirror image of its transitions about the corridor's centre "
+    "plane (frames flipped, lateral IMU values and vy negated)",
+    "optim.lr_final_scale": "the TD3 learning rates decay linearly over the run",
+    "eval.layouts": "best.pt is chosen on a periodic evaluation over these corridors (seeds 10000+, never the test "
+    "seeds); it changes no training",
+    "collector.exploration": "the exploration noise's kind",
+    "collector.exploration_scale": "the exploration noise's scale",
+    "collector.exploration_final_scale": "the exploration noise decays to this scale over the run",
+}
+UNKNOWN = "not an option of this checkout's TrainConfig (the run was made by another version)"
+_BOOKKEEPING = {"logger", "output_dir", "resume", "progress", "device", "seed", "checkpoint_every"}
+_BOOKKEEPING_KEYS = {
+    "eval.final_flights",  # the study's own 100 test flights replace the run's final evaluation
+    "optim.compile",  # the same losses compiled (CompiledTD3Loss): same arithmetic
+    "collector.num_workers",
+    "collector.encode",
+}
 ORDER_MODELS = ("stm", "continuous", "single")  # the paper's order, best first
 RANDOM_BAR = 0.80  # Eq. 2 on held-out random corridors, trained with randomisation (stm_random)
 SEEDS_ASKED = 3
@@ -268,8 +301,85 @@ def _recipe_bars(groups) -> list[str]:
             lines.append(_recipe_line({group: first}, group, bar, label))
     lines += _recipe_orderings(groups)
     if lines:
-        lines = ["## The whole-corridor bars", "", *lines, ""]
+        lines = ["## The whole-corridor bars", "", *lines, "", *_side_by_side(groups)]
     return lines
+
+
+def _config_departures(run) -> list[tuple[str, object, str]]:
+    """``(key, value, what it does)`` for each training option of ``run`` that differs from ``TrainConfig``'s
+    defaults (the paper's method), bookkeeping left out; an option this checkout's ``TrainConfig`` lacks (a run
+    made by another version) is listed as ``UNKNOWN``."""
+    from torchrl_vaenav.config import TrainConfig
+
+    defaults = asdict(TrainConfig())
+    config = json.loads((run.path / "config.json").read_text())
+    out = []
+    for section, values in config.items():
+        if section in _BOOKKEEPING or not isinstance(values, dict):
+            continue
+        for key, value in values.items():
+            name = f"{section}.{key}"
+            if name in _BOOKKEEPING_KEYS:
+                continue
+            if key not in defaults.get(section, {}):
+                out.append((name, value, UNKNOWN))
+            elif defaults[section][key] != value:
+                default = json.dumps(defaults[section][key])
+                out.append((name, value, DEPARTURES.get(name, f"changed from TrainConfig's default, {default}")))
+    return out
+
+
+def _side_by_side(groups) -> list[str]:
+    """The paper-protocol and best recipes of ``HEADLINE_RECIPES`` in one table beside the paper's figures, each
+    with the options it changes from the paper's method and what each does."""
+    present = [(label, g) for label, g in HEADLINE_RECIPES if g in groups]
+    if not present:
+        return []
+    header = "| | the paper (stm) | " + " | ".join(f"{label}: `{g}`" for label, g in present) + " |"
+    rows = {
+        "checkpoint": ["-"],
+        "seeds": ["-"],
+        "train corridor: Eq. 2 IQM [95% CI]": [f"{100 * PAPER_TRAIN['stm'][1]:.1f}%"],
+        "train corridor: distance IQM": [f"{PAPER_TRAIN['stm'][0]} m"],
+        "train corridor: flights that pass O9": ["-"],
+        "rearranged corridor: Eq. 2 IQM [95% CI]": [f"about {100 * PAPER_REARRANGED_STM_RATE:.0f}%"],
+        "rearranged corridor: distance IQM": ["-"],
+        "held-out random corridors: Eq. 2 IQM [95% CI]": ["-"],
+        "held-out random corridors: distance IQM": ["-"],
+    }
+    notes = []
+    for label, group in present:
+        bar = RECIPE_BARS[group]
+        prefix = BEST if bar.best else ""
+        rows["checkpoint"].append("best.pt" if bar.best else "latest.pt")
+        rows["seeds"].append(str(len(groups[group])))
+        for family, name in (("train", "train corridor"), ("rearranged", "rearranged corridor"), ("random", None)):
+            name = name or "held-out random corridors"
+            x = _rate(groups, group, prefix + family)
+            rows[f"{name}: Eq. 2 IQM [95% CI]"].append(x[0].iqm.format(100, unit="%") if x else "not flown")
+            rows[f"{name}: distance IQM"].append(f"{x[1].iqm.point:.1f} m" if x else "not flown")
+        flown = [s for r in groups[group] if (s := run_summary(r, prefix + "train")) and "times_avoided" in s]
+        passes, flights = sum(s["times_avoided"][-1] for s in flown), sum(s["flights"] for s in flown)
+        rows["train corridor: flights that pass O9"].append(f"{passes} of {flights}")
+        first = sorted(groups[group], key=lambda r: r.seed if r.seed is not None else -1)[0]
+        changes = [f"    - `{key}={json.dumps(value)}`: {what}" for key, value, what in _config_departures(first)]
+        source = f"seed {first.seed}'s config.json against TrainConfig's defaults"
+        notes += [f"- {label}, `{group}` ({source}):" + ("" if changes else " none"), *changes]
+    return [
+        "## The two recipes side by side",
+        "",
+        "The paper protocol keeps the paper's start line, fixed train corridor and Table 3 reward; the project's "
+        "best recipe departs from them where that flies better. Each lists below what it changes from the paper's "
+        "method (TrainConfig's defaults). IQM over seeds of 100 test flights per corridor, 95% bootstrap interval "
+        "over seeds.",
+        "",
+        header,
+        "|---" * (2 + len(present)) + "|",
+        *(f"| {name} | " + " | ".join(cells) + " |" for name, cells in rows.items()),
+        "",
+        *notes,
+        "",
+    ]
 
 
 def _recipe_orderings(groups) -> list[str]:

@@ -332,3 +332,38 @@ def test_the_study_page_adds_the_recipe_runs_bars(tmp_path):
         text=True,
     )
     assert wrong.returncode == 2 and "--recipes: " in wrong.stderr and "is not a folder" in wrong.stderr
+
+
+def test_the_paper_protocol_and_best_recipes_side_by_side(tmp_path):
+    """The report sets the two headline recipes beside the paper's figures, with what each changes from the
+    paper's method as its config.json records it, bookkeeping left out and an unknown option named as such."""
+    runs = tmp_path / "runs"
+    paper = fake_run(runs, "stm_papernearmir__0", "stm", [3] * 4)  # latest.pt: stopped at O3
+    (paper / "eval_best").mkdir()
+    for stem, layout in (("train", TRAIN), ("rearranged", REARRANGED)):
+        (paper / "eval_best" / f"{stem}.records.json").write_text(records_to_json({"stm": records([9] * 4, layout)}))
+    config = json.loads((paper / "config.json").read_text())
+    config["optim"] = {"mirror": 0.5, "compile": True, "retired_option": 1}
+    config["logger"] = {"backend": "csv"}
+    (paper / "config.json").write_text(json.dumps(config))
+    best = fake_run(runs, "stm_allnear__0", "stm", [9, 9, 9, 3])
+    (best / "eval" / "random-1001.records.json").write_text(records_to_json({"stm": records([9, 9, 3, 3])}))
+    config = json.loads((best / "config.json").read_text())
+    config["env"] = {"layout": "random", "start_spread": 0.5}
+    (best / "config.json").write_text(json.dumps(config))
+    out = tmp_path / "confirm.md"
+    run_report("--collect", runs, "--study", tmp_path / "study", "--out", out, "--img", tmp_path / "img", "-d0")
+    text = out.read_text()
+    section = text[text.index("## The two recipes side by side") :]
+    header = "| | the paper (stm) | paper protocol: `stm_papernearmir` | project's best recipe: `stm_allnear` |"
+    assert header in section
+    # the paper protocol's recipe is read with best.pt (every flight finishes), the best recipe with latest.pt
+    assert "| checkpoint | - | best.pt | latest.pt |" in section
+    assert "| train corridor: flights that pass O9 | - | 4 of 4 | 3 of 4 |" in section
+    assert "| train corridor: distance IQM | 22.6 m | 36.0 m | 30.0 m |" in section
+    assert "| held-out random corridors: distance IQM | - | not flown | 24.0 m |" in section
+    assert "    - `optim.mirror=0.5`: a share of each TD3 batch is the mirror image" in section
+    assert "    - `optim.retired_option=1`: not an option of this checkout's TrainConfig" in section
+    assert '    - `env.layout="random"`: training corridors other than' in section
+    assert "    - `env.start_spread=0.5`: a share of the training flights" in section
+    assert "optim.compile" not in section and "logger" not in section and "model.name" not in section
