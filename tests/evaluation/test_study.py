@@ -367,3 +367,21 @@ def test_the_paper_protocol_and_best_recipes_side_by_side(tmp_path):
     assert '    - `env.layout="random"`: training corridors other than' in section
     assert "    - `env.start_spread=0.5`: a share of the training flights" in section
     assert "optim.compile" not in section and "logger" not in section and "model.name" not in section
+
+
+def test_every_confirm_recipe_has_its_bars_and_the_headline_recipes_exist(monkeypatch):
+    """Each recipe scripts/confirm.sh accepts is held to bars in the report (stm_<recipe> in RECIPE_BARS), and the
+    two recipes the report sets side by side are among them."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("report_recipe", ROOT / "recipes" / "report.py")
+    report = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "report_recipe", report)
+    spec.loader.exec_module(report)
+    script = (ROOT / "scripts" / "confirm.sh").read_text()
+    (listed,) = re.findall(r'^recipes="([a-z|]+)"$', script, flags=re.MULTILINE)
+    recipes = listed.split("|")
+    assert {"paper", "papernearmir", "allnear", "allnearmir"} <= set(recipes)
+    missing = [r for r in recipes if f"stm_{r}" not in report.RECIPE_BARS]
+    assert not missing, f"scripts/confirm.sh recipes without bars in recipes/report.py: {missing}"
+    assert {group for _, group in report.HEADLINE_RECIPES} <= {f"stm_{r}" for r in recipes}
