@@ -17,7 +17,8 @@
 #   mixed  shuffled with half of the training resets on the train corridor (env.train_share=0.5): for both the
 #          train and the rearranged corridor
 #   random best on a new random corridor at every reset (env.layout=random); also flown 100 times on each of the
-#          held-out random corridors 1001, 1002 and 1003 (eval/random-100N.csv, pooled by the report)
+#          held-out random corridors 1001, 1002 and 1003 (eval/random-100N.csv, pooled by the report; best.pt's in
+#          eval_best/, as for every random* and all* recipe)
 #   randomvae  random with the frozen VAE fitted on poses over random corridors (results/vae_random/vae.pt:
 #          `python recipes/fit_vae.py --poses spread --layout random`), which has seen their colours and textures
 #   randommixed  randomvae with half of the training resets on the train corridor (env.train_share=0.5)
@@ -102,6 +103,31 @@ if [[ ($recipe == random* || $recipe == all*) && -f $dir/result.json ]]; then
             echo "== evaluate $dir on the held-out random corridor $corridor"
             python recipes/evaluate.py "$dir/latest.pt" --layout random --layout-seed $corridor --flights 100 \
                 --out "$dir/eval" || echo "!! evaluation of $dir on random corridor $corridor failed"
+        fi
+    done
+    # best.pt on the same corridors (eval_best/); where it holds latest.pt's pilot, a copy of latest.pt's flights,
+    # as scripts/study.sh does for STUDY_BEST_LAYOUTS
+    same=0
+    if [[ -f $dir/best.pt ]] && python -c "import sys
+from torchrl_vaenav.agent_io import same_policy
+sys.exit(0 if same_policy(sys.argv[1], sys.argv[2]) else 1)" "$dir/best.pt" "$dir/latest.pt" 2>/dev/null; then
+        same=1
+    fi
+    for corridor in 1001 1002 1003; do
+        name=random-$corridor
+        [[ -f $dir/best.pt && ! -f $dir/eval_best/$name.csv ]] || continue
+        if [[ $same == 1 && -f $dir/eval/$name.csv ]]; then
+            echo "== $dir/best.pt holds latest.pt's pilot: its flights on $name are latest.pt's"
+            mkdir -p "$dir/eval_best"
+            { echo "best.pt holds the same pilot as latest.pt (equal actor and VAE weights): these are latest.pt's"
+              echo "flights, copied from eval/."; echo; cat "$dir/eval/$name.md"; } > "$dir/eval_best/$name.md"
+            for ext in records.json ends.png csv; do  # the .csv last: it marks the evaluation done
+                [[ -f $dir/eval/$name.$ext ]] && cp "$dir/eval/$name.$ext" "$dir/eval_best/$name.$ext"
+            done
+        else
+            echo "== evaluate $dir/best.pt on the held-out random corridor $corridor"
+            python recipes/evaluate.py "$dir/best.pt" --layout random --layout-seed $corridor --flights 100 \
+                --out "$dir/eval_best" || echo "!! evaluation of $dir/best.pt on random corridor $corridor failed"
         fi
     done
 fi
