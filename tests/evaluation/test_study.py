@@ -58,6 +58,18 @@ def fake_run(root, name, model, passed, *, hardware=None, updates=800, batch=128
     return run
 
 
+@pytest.fixture
+def report(monkeypatch):
+    """recipes/report.py as a module (it is a script, not part of the package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("report_recipe", ROOT / "recipes" / "report.py")
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "report_recipe", module)  # its dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
 def run_report(*args) -> None:
     """``recipes/report.py`` with ``args``, which must succeed (without the repository's recipe runs unless
     ``args`` names ``--recipes``)."""
@@ -254,13 +266,7 @@ def test_report_recipe_skips_damaged_runs(tmp_path):
     assert "| stm | 1 | 22.0 |" in out.read_text()  # the report is made from the one intact run
 
 
-def test_bar_verdicts_say_by_how_much_a_bar_is_missed(monkeypatch):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("report_recipe", ROOT / "recipes" / "report.py")
-    report = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "report_recipe", report)  # its dataclasses look their module up there
-    spec.loader.exec_module(report)
+def test_bar_verdicts_say_by_how_much_a_bar_is_missed(report):
     assert report._verdict(0.90, 0.95) == "missed by 5.0 points" and report._verdict(0.95, 0.95) == "met"
     assert report._verdict(28.2, 32.0, unit="m") == "missed by 3.8 m"
     assert (
@@ -369,15 +375,9 @@ def test_the_paper_protocol_and_best_recipes_side_by_side(tmp_path):
     assert "optim.compile" not in section and "logger" not in section and "model.name" not in section
 
 
-def test_every_confirm_recipe_has_its_bars_and_the_headline_recipes_exist(monkeypatch):
+def test_every_confirm_recipe_has_its_bars_and_the_headline_recipes_exist(report):
     """Each recipe scripts/confirm.sh accepts is held to bars in the report (stm_<recipe> in RECIPE_BARS), and the
     two recipes the report sets side by side are among them."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("report_recipe", ROOT / "recipes" / "report.py")
-    report = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "report_recipe", report)
-    spec.loader.exec_module(report)
     script = (ROOT / "scripts" / "confirm.sh").read_text()
     (listed,) = re.findall(r'^recipes="([a-z|]+)"$', script, flags=re.MULTILINE)
     recipes = listed.split("|")
