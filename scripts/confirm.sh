@@ -105,29 +105,11 @@ if [[ ($recipe == random* || $recipe == all*) && -f $dir/result.json ]]; then
                 --out "$dir/eval" || echo "!! evaluation of $dir on random corridor $corridor failed"
         fi
     done
-    # best.pt on the same corridors (eval_best/); where it holds latest.pt's pilot, a copy of latest.pt's flights,
-    # as scripts/study.sh does for STUDY_BEST_LAYOUTS
+    # best.pt on the same corridors (eval_best/), as scripts/study.sh flies it on STUDY_BEST_LAYOUTS
+    source scripts/_best_flights.sh
     same=0
-    if [[ -f $dir/best.pt ]] && python -c "import sys
-from torchrl_vaenav.agent_io import same_policy
-sys.exit(0 if same_policy(sys.argv[1], sys.argv[2]) else 1)" "$dir/best.pt" "$dir/latest.pt" 2>/dev/null; then
-        same=1
-    fi
+    if same_pilot "$dir"; then same=1; fi
     for corridor in 1001 1002 1003; do
-        name=random-$corridor
-        [[ -f $dir/best.pt && ! -f $dir/eval_best/$name.csv ]] || continue
-        if [[ $same == 1 && -f $dir/eval/$name.csv ]]; then
-            echo "== $dir/best.pt holds latest.pt's pilot: its flights on $name are latest.pt's"
-            mkdir -p "$dir/eval_best"
-            { echo "best.pt holds the same pilot as latest.pt (equal actor and VAE weights): these are latest.pt's"
-              echo "flights, copied from eval/."; echo; cat "$dir/eval/$name.md"; } > "$dir/eval_best/$name.md"
-            for ext in records.json ends.png csv; do  # the .csv last: it marks the evaluation done
-                [[ -f $dir/eval/$name.$ext ]] && cp "$dir/eval/$name.$ext" "$dir/eval_best/$name.$ext"
-            done
-        else
-            echo "== evaluate $dir/best.pt on the held-out random corridor $corridor"
-            python recipes/evaluate.py "$dir/best.pt" --layout random --layout-seed $corridor --flights 100 \
-                --out "$dir/eval_best" || echo "!! evaluation of $dir/best.pt on random corridor $corridor failed"
-        fi
+        best_flights "$dir" $same random-$corridor 100 --layout random --layout-seed $corridor
     done
 fi

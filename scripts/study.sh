@@ -22,6 +22,7 @@
 # copies the small artifacts to results/study/ and writes docs/results.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/_best_flights.sh
 source scripts/_venv.sh
 
 RUNS=${STUDY_RUNS:-"single:0 continuous:0 stm:1 stm:2 single:1 continuous:1 single:2 continuous:2"}
@@ -52,28 +53,9 @@ for run in $RUNS; do
                 || echo "!! evaluation of $dir on $layout failed"
         fi
     done
-    # best.pt is often latest.pt's pilot (the periodic evaluation peaked at the end): its deterministic, seeded test
-    # flights are then latest.pt's, copied rather than flown again
     same=0
-    if [[ -n ${STUDY_BEST_LAYOUTS:-} && -f "$dir/best.pt" ]] && python -c "import sys
-from torchrl_vaenav.agent_io import same_policy
-sys.exit(0 if same_policy(sys.argv[1], sys.argv[2]) else 1)" "$dir/best.pt" "$dir/latest.pt" 2>/dev/null; then
-        same=1
-    fi
+    if [[ -n ${STUDY_BEST_LAYOUTS:-} ]] && same_pilot "$dir"; then same=1; fi
     for layout in ${STUDY_BEST_LAYOUTS:-}; do
-        if [[ $same == 1 && -f "$dir/eval/$layout.csv" && ! -f "$dir/eval_best/$layout.csv" ]]; then
-            echo "== $dir/best.pt holds latest.pt's pilot: its flights on $layout are latest.pt's"
-            mkdir -p "$dir/eval_best"
-            { echo "best.pt holds the same pilot as latest.pt (equal actor and VAE weights): these are latest.pt's"
-              echo "flights, copied from eval/."; echo; cat "$dir/eval/$layout.md"; } > "$dir/eval_best/$layout.md"
-            for ext in records.json ends.png csv; do  # the .csv last: it marks the evaluation done
-                [[ -f "$dir/eval/$layout.$ext" ]] && cp "$dir/eval/$layout.$ext" "$dir/eval_best/$layout.$ext"
-            done
-        fi
-        if [[ -f "$dir/best.pt" && ! -f "$dir/eval_best/$layout.csv" ]]; then
-            echo "== evaluate $dir/best.pt on $layout"
-            python recipes/evaluate.py "$dir/best.pt" --layout "$layout" --flights "$FLIGHTS" --out "$dir/eval_best" \
-                || echo "!! evaluation of $dir/best.pt on $layout failed"
-        fi
+        best_flights "$dir" $same "$layout" "$FLIGHTS" --layout "$layout"
     done
 done
