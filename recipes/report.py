@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from torchrl_vaenav.checkpoint import write_text_atomic
+from torchrl_vaenav.config import TrainConfig
 from torchrl_vaenav.evaluation.figures import flight_ends_figure, training_curves
 from torchrl_vaenav.evaluation.stats import seed_aggregate
 from torchrl_vaenav.evaluation.study import (
@@ -201,8 +202,8 @@ RECIPE_BARS = {
 # The two recipes the report sets side by side (issue: "paper protocol" and "the project's best recipe")
 HEADLINE_RECIPES = (("paper protocol", "stm_papernearmir"), ("project's best recipe", "stm_allnear"))
 # What each configuration key a recipe changes does, read against the paper (sections 3 and 4; TrainConfig's
-# defaults are the paper's method). Keys that change how a run is logged or computed, not what it learns, are
-# in _BOOKKEEPING and not listed.
+# defaults are the paper's method). Sections (_BOOKKEEPING) and keys (_BOOKKEEPING_KEYS) that change how a run is
+# logged, evaluated or computed, not what it learns, are not listed.
 DEPARTURES = {
     "env.layout": "training corridors other than the paper's fixed train corridor",
     "env.start_spread": "a share of the training flights starts before a random obstacle slot, not at the start line",
@@ -228,8 +229,8 @@ _BOOKKEEPING = {"logger", "output_dir", "resume", "progress", "device", "seed", 
 _BOOKKEEPING_KEYS = {
     "eval.final_flights",  # the study's own 100 test flights replace the run's final evaluation
     "optim.compile",  # the same losses compiled (CompiledTD3Loss): same arithmetic
-    "collector.num_workers",
-    "collector.encode",
+    "collector.num_workers",  # how collection is spread over processes
+    "collector.encode",  # where the VAE encodes (main process or worker)
 }
 ORDER_MODELS = ("stm", "continuous", "single")  # the paper's order, best first
 RANDOM_BAR = 0.80  # Eq. 2 on held-out random corridors, trained with randomisation (stm_random)
@@ -283,6 +284,13 @@ def _recipe_line(groups, group: str, bar: RecipeBar, label: str) -> str | None:
 
 
 def _recipe_bars(groups) -> list[str]:
+    """The whole-corridor bars section (:func:`_recipe_bar_lines`) and the two headline recipes side by side; empty
+    where ``groups`` holds no recipe run."""
+    lines = _recipe_bar_lines(groups)
+    return ["## The whole-corridor bars", "", *lines, "", *_side_by_side(groups)] if lines else []
+
+
+def _recipe_bar_lines(groups) -> list[str]:
     """One line per recipe group of ``RECIPE_BARS`` with its bars, met or missed by how much. A group with more
     seeds than the bars ask for gets a second line over its first ``SEEDS_ASKED`` seeds (the lowest numbers), so
     that the bars' own count is always reported beside the IQM over every seed."""
@@ -299,18 +307,13 @@ def _recipe_bars(groups) -> list[str]:
             first = runs[:SEEDS_ASKED]
             label = f", seeds {', '.join(str(r.seed) for r in first)} of {len(runs)} (the bars' {SEEDS_ASKED})"
             lines.append(_recipe_line({group: first}, group, bar, label))
-    lines += _recipe_orderings(groups)
-    if lines:
-        lines = ["## The whole-corridor bars", "", *lines, "", *_side_by_side(groups)]
-    return lines
+    return lines + _recipe_orderings(groups)
 
 
 def _config_departures(run) -> list[tuple[str, object, str]]:
     """``(key, value, what it does)`` for each training option of ``run`` that differs from ``TrainConfig``'s
     defaults (the paper's method), bookkeeping left out; an option this checkout's ``TrainConfig`` lacks (a run
     made by another version) is listed as ``UNKNOWN``."""
-    from torchrl_vaenav.config import TrainConfig
-
     defaults = asdict(TrainConfig())
     config = json.loads((run.path / "config.json").read_text())
     out = []
@@ -327,6 +330,13 @@ def _config_departures(run) -> list[tuple[str, object, str]]:
                 default = json.dumps(defaults[section][key])
                 out.append((name, value, DEPARTURES.get(name, f"changed from TrainConfig's default, {default}")))
     return out
+
+
+_SIDE_FAMILIES = (
+    ("train", "train corridor"),
+    ("rearranged", "rearranged corridor"),
+    ("random", "held-out random corridors"),
+)
 
 
 def _side_by_side(groups) -> list[str]:
@@ -353,8 +363,7 @@ def _side_by_side(groups) -> list[str]:
         prefix = BEST if bar.best else ""
         rows["checkpoint"].append("best.pt" if bar.best else "latest.pt")
         rows["seeds"].append(str(len(groups[group])))
-        for family, name in (("train", "train corridor"), ("rearranged", "rearranged corridor"), ("random", None)):
-            name = name or "held-out random corridors"
+        for family, name in _SIDE_FAMILIES:
             x = _rate(groups, group, prefix + family)
             rows[f"{name}: Eq. 2 IQM [95% CI]"].append(x[0].iqm.format(100, unit="%") if x else "not flown")
             rows[f"{name}: distance IQM"].append(f"{x[1].iqm.point:.1f} m" if x else "not flown")
@@ -485,7 +494,8 @@ def _recipes_section(recipes: Path, out: Path) -> list[str]:
     runs = load_study(recipes, on_skip=_warn)
     if not runs:
         raise FileNotFoundError(f"--recipes: {recipes} holds no runs; collect scripts/confirm.sh's runs first")
-    bars = _recipe_bars(groups_of(runs))
+    groups = groups_of(runs)
+    bars = _recipe_bar_lines(groups)
     if not bars:
         return []
     page = os.path.relpath(RECIPES_PAGE, out.parent)
@@ -497,7 +507,9 @@ def _recipes_section(recipes: Path, out: Path) -> list[str]:
         f"[{RECIPES_PAGE.name}]({page}), from `{recipes}/`; their bars, each an IQM over seeds of 100 test flights "
         "per corridor:",
         "",
-        *bars[2:],
+        *bars,
+        "",
+        *_side_by_side(groups),
     ]
 
 
