@@ -20,12 +20,17 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from torchrl_vaenav.models.deconv import ConvTranspose2d
+
 IMAGE_SHAPE = (3, 72, 178)
 DEPTH_SHAPE = (1, 72, 178)
 DECODER_SEED = 1024  # channels of the 1 x 3 map the decoder's linear layer produces (paper Figure 3)
 DECODER_KERNELS = ((5, 7), (6, 8), (7, 8), (8, 6))
 DECODER_STRIDES = ((2, 2), (2, 2), (2, 3), (2, 2))
 DECODER_PADDING = ((0, 0), (0, 0), (0, 1), (0, 0))
+# how each transposed convolution is computed (models/deconv.py): the same layers and results, the fastest way
+# for the layer's shape on the CPU (docs/benchmarks.md, "The VAE's transposed convolutions")
+DECODER_METHODS = ("fold", "native", "native", "phase")
 
 
 def check_image(pixels: torch.Tensor, shape: tuple[int, int, int] = IMAGE_SHAPE) -> torch.Tensor:
@@ -105,8 +110,9 @@ class Decoder(_MemoryFormat, nn.Module):
         self.fc = nn.Linear(latent_dim, DECODER_SEED * 1 * 3)
         widths = [DECODER_SEED, *channels, 1]
         layers = []
-        for i, (k, s, p) in enumerate(zip(DECODER_KERNELS, DECODER_STRIDES, DECODER_PADDING, strict=True)):
-            layers.append(nn.ConvTranspose2d(widths[i], widths[i + 1], kernel_size=k, stride=s, padding=p))
+        shapes = zip(DECODER_KERNELS, DECODER_STRIDES, DECODER_PADDING, DECODER_METHODS, strict=True)
+        for i, (k, s, p, method) in enumerate(shapes):
+            layers.append(ConvTranspose2d(widths[i], widths[i + 1], k, s, padding=p, method=method))
             layers.append(nn.ReLU(inplace=True) if i < 3 else nn.Sigmoid())
         self.deconvs = nn.Sequential(*layers)
 
@@ -168,6 +174,9 @@ class ConvVAE(nn.Module):
         self.decoder = Decoder(latent_dim, decoder_channels)
         self.encoder.channels_last = self.decoder.channels_last = bool(channels_last)
         self.to(memory_format=torch.channels_last if channels_last else torch.contiguous_format)
+        for layer in self.decoder.deconvs:  # "fold" reads its weight as one [C_in, C_out*k_h*k_w] matrix, and the
+            if isinstance(layer, ConvTranspose2d) and layer.method == "fold":  # fused Adam steps a contiguous
+                layer.to(memory_format=torch.contiguous_format)  # weight about 3x faster than a channels-last one
 
     def forward(self, pixels: torch.Tensor, *, sample: bool = True, generator: torch.Generator | None = None):
         """``pixels [..., 3, 72, 178]`` -> ``(depth [..., 1, 72, 178], mean, log_variance)``.
