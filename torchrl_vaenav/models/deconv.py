@@ -108,7 +108,7 @@ class ConvTranspose2d(nn.ConvTranspose2d):
         super().__init__(in_channels, out_channels, kernel_size, stride=stride, padding=padding)
         self.method = method
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102 (nn.ConvTranspose2d's)
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.method == "native":
             return super().forward(x)
         return _FUNCTIONS[self.method](x, self.weight, self.bias, self.stride, self.padding)
