@@ -69,6 +69,18 @@ def test_bench_update_times_the_td3_update_and_its_parts(model):
     assert ("ms_lstm_front_with_backward" in out) == (model == "stm")
 
 
+def test_bench_vae_times_each_decoder_layer_by_each_method():
+    from torchrl_vaenav.bench.vae import decoder_layers
+    from torchrl_vaenav.models.deconv import METHODS
+    from torchrl_vaenav.models.vae import DECODER_METHODS
+
+    out = decoder_layers(repeats=1, batch=2)
+    assert [layer["decoder_uses"] for layer in out.values()] == list(DECODER_METHODS)
+    for layer in out.values():
+        assert len(layer["ms_forward_backward"]) == 2 * len(METHODS)
+        assert all(ms > 0 for ms in layer["ms_forward_backward"].values())
+
+
 def test_env_soak_figure(tmp_path):
     from PIL import Image
 

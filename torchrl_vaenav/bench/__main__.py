@@ -20,6 +20,9 @@ def main(argv: list[str] | None = None) -> None:
     env.add_argument("--figure", default=None, help="also draw the soak's memory over its steps to this .png")
     vae = sub.add_parser("vae", help="VAE encode and update times")
     vae.add_argument("--repeats", type=int, default=7, help="timed repeats per figure (the median is printed)")
+    vae.add_argument(
+        "--layers-only", action="store_true", help="only the decoder's transposed convolutions, by each method"
+    )
     tr = sub.add_parser("train", help="where the training time goes, for one model")
     tr.add_argument("--model", default="stm", help="single, continuous, stm or mobilenet")
     tr.add_argument("--frames", type=int, default=1000, help="frames collected after the random ones, with updates")
@@ -84,7 +87,7 @@ def main(argv: list[str] | None = None) -> None:
 
         if args.repeats < 1:
             parser.error(f"--repeats must be at least 1, got {args.repeats}")
-        result = run(repeats=args.repeats)
+        result = run(repeats=args.repeats, layers_only=args.layers_only)
     elif args.what == "train":
         from torchrl_vaenav.bench.train import run
         from torchrl_vaenav.config import TrainConfig

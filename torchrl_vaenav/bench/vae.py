@@ -2,7 +2,9 @@
 
 Measures the default network, one with a wider decoder, and the straightforward paper-width network
 (encoder 32-64-128-256, decoder 128-64-32), in the channels-last and the default memory format, in one
-run.
+run; and each of the default decoder's transposed convolutions, forward and backward at batch 32, computed
+each way :class:`~torchrl_vaenav.models.deconv.ConvTranspose2d` can (``decoder_layers``: what
+``DECODER_METHODS`` is chosen from).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_vaenav.models import ConvVAE
+from torchrl_vaenav.models.deconv import METHODS, ConvTranspose2d
 from torchrl_vaenav.objectives import VAELoss
 
 VARIANTS = {
@@ -72,9 +75,39 @@ def measure(repeats: int = 7, **vae_kwargs) -> dict:
     return out
 
 
-def run(*, repeats: int = 7) -> dict:
+def decoder_layers(repeats: int = 7, *, batch: int = 32) -> dict:
+    """Forward and backward (input, weight and bias gradients) of each transposed convolution of the default
+    decoder at ``batch`` (ms), by each method, with the weight channels-last and contiguous; the input
+    channels-last, as the decoder passes it."""
+    torch.manual_seed(0)
+    vae = ConvVAE()
+    x = vae.decoder.fc(torch.randn(batch, vae.latent_dim)).reshape(batch, -1, 1, 3)
+    out = {}
+    for layer in vae.decoder.deconvs:
+        if isinstance(layer, ConvTranspose2d):
+            x = x.detach().contiguous(memory_format=torch.channels_last).requires_grad_(True)
+            chosen, probe = layer.method, torch.randn(layer(x).shape)
+            times = {}
+            for fmt, name in ((torch.channels_last, "channels_last"), (torch.contiguous_format, "contiguous")):
+                layer.to(memory_format=fmt)
+                for method in METHODS:
+                    layer.method = method
+                    backward = lambda layer=layer, x=x, probe=probe: (layer(x) * probe).sum().backward()  # noqa: E731
+                    times[f"{method}, {name} weight"] = round(_median_ms(backward, repeats), 1)
+            layer.method = chosen
+            key = f"{layer.in_channels}->{layer.out_channels}, kernel {layer.kernel_size}, input {tuple(x.shape[-2:])}"
+            out[key] = {"ms_forward_backward": times, "decoder_uses": chosen}
+        x = layer(x)
+    return out
+
+
+def run(*, repeats: int = 7, layers_only: bool = False) -> dict:
+    layers = {"decoder_layers": decoder_layers(repeats)}
+    if layers_only:
+        return {"torch_threads": torch.get_num_threads(), **layers}
     return {
         "torch_threads": torch.get_num_threads(),
         "bars": "encode <= 1 ms/frame batched; update at batch 64 <= 250 ms",
         **{name: measure(repeats, **kwargs) for name, kwargs in VARIANTS.items()},
+        **layers,
     }
