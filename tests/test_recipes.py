@@ -138,3 +138,34 @@ def test_bench_train_ref_runs_the_levers_in_this_checkout_only(tmp_path, monkeyp
     ]
     assert result["this_only"] == {"compile": True, "workers": 2, "encode": "worker"}
     assert result["speedup_env_frames_per_s"] == 1.0
+
+
+def test_bench_train_compiles_for_every_thread_count_the_run_uses(monkeypatch):
+    """`bench train --compile` warms the compiled losses with the process's threads and with one (the TD3 updates'
+    count beside the concurrent VAE updates), so that no compilation falls in the timed run; the thread count is
+    restored after."""
+    import types
+
+    import torch
+
+    from torchrl_vaenav.bench import train as bench_train
+    from torchrl_vaenav.config import TrainConfig
+
+    seen = []
+
+    def loss(batch):
+        seen.append(torch.get_num_threads())
+        return (batch.sum(),)
+
+    monkeypatch.setattr(bench_train, "synthetic_batch", lambda *a, **k: torch.ones(3, requires_grad=True))
+    trainer = types.SimpleNamespace(
+        cfg=TrainConfig(), device="cpu", loss=types.SimpleNamespace(value_loss=loss, actor_loss=loss), optimizers={}
+    )
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        bench_train._compile(trainer)
+        assert seen == [2, 2, 1, 1]
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(threads)

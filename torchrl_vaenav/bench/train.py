@@ -111,14 +111,24 @@ def run(
 
 def _compile(trainer: Trainer) -> float:
     """Run both compiled losses once, forward and backward, on a synthetic batch of the trainer's shapes (no
-    optimizer step), so that the timed run is the steady state; the seconds that took."""
+    optimizer step), so that the timed run is the steady state; the seconds that took.
+
+    Once with this process's torch threads and once with one: with ``vae.concurrent`` the TD3 updates run
+    with one thread beside the VAE's, and a compiled function is compiled anew for each thread count
+    (dynamo guards on it)."""
     cfg = trainer.cfg
     batch = synthetic_batch(
         cfg.model.name, cfg.replay_buffer.batch_size, frames=cfg.model.frames, n_steps=cfg.optim.n_steps
     ).to(trainer.device)
+    threads = torch.get_num_threads()
     t0 = time.perf_counter()
-    trainer.loss.value_loss(batch)[0].backward()
-    trainer.loss.actor_loss(batch)[0].backward()
+    try:
+        for n in dict.fromkeys((threads, 1)):
+            torch.set_num_threads(n)
+            trainer.loss.value_loss(batch)[0].backward()
+            trainer.loss.actor_loss(batch)[0].backward()
+    finally:
+        torch.set_num_threads(threads)
     for optimizer in trainer.optimizers.values():
         optimizer.zero_grad()
     return round(time.perf_counter() - t0, 1)
