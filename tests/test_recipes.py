@@ -150,6 +150,7 @@ def test_bench_train_compiles_for_every_thread_count_the_run_uses(monkeypatch):
 
     from torchrl_vaenav.bench import train as bench_train
     from torchrl_vaenav.config import TrainConfig
+    from torchrl_vaenav.training.td3 import LANE_THREADS
 
     seen = []
 
@@ -165,7 +166,7 @@ def test_bench_train_compiles_for_every_thread_count_the_run_uses(monkeypatch):
     torch.set_num_threads(2)
     try:
         bench_train._compile(trainer)
-        assert seen == [2, 2, 1, 1]
+        assert LANE_THREADS == 1 and seen == [2, 2, LANE_THREADS, LANE_THREADS]
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(threads)

@@ -24,6 +24,7 @@ from torchrl_vaenav.bench.update import synthetic_batch
 from torchrl_vaenav.config import TrainConfig
 from torchrl_vaenav.envs.factory import make_env
 from torchrl_vaenav.training import Trainer
+from torchrl_vaenav.training.td3 import LANE_THREADS
 
 
 def _collection_split(cfg: TrainConfig, vae, steps: int = 200) -> dict:
@@ -113,9 +114,9 @@ def _compile(trainer: Trainer) -> float:
     """Run both compiled losses once, forward and backward, on a synthetic batch of the trainer's shapes (no
     optimizer step), so that the timed run is the steady state; the seconds that took.
 
-    Once with this process's torch threads and once with one: with ``vae.concurrent`` the TD3 updates run
-    with one thread beside the VAE's, and a compiled function is compiled anew for each thread count
-    (dynamo guards on it)."""
+    Once with this process's torch threads and once with ``LANE_THREADS``: with ``vae.concurrent`` the TD3
+    updates run with that many beside the VAE's, and a compiled function is compiled anew for each thread
+    count (dynamo guards on it)."""
     cfg = trainer.cfg
     batch = synthetic_batch(
         cfg.model.name, cfg.replay_buffer.batch_size, frames=cfg.model.frames, n_steps=cfg.optim.n_steps
@@ -123,7 +124,7 @@ def _compile(trainer: Trainer) -> float:
     threads = torch.get_num_threads()
     t0 = time.perf_counter()
     try:
-        for n in dict.fromkeys((threads, 1)):
+        for n in dict.fromkeys((threads, LANE_THREADS)):
             torch.set_num_threads(n)
             trainer.loss.value_loss(batch)[0].backward()
             trainer.loss.actor_loss(batch)[0].backward()

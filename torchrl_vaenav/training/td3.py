@@ -67,6 +67,8 @@ __all__ = [
 POLICY_DELAY = 2  # critic updates per actor (and target) update, as in TD3
 # eval.layouts: the periodic evaluation's rates and distance are the mean over its corridors
 PERIODIC_MEANS = ("success_rate", "average_distance_m", "average_avoidance_rate")
+# torch threads of each lane while a batch's VAE updates run beside its TD3 updates (vae.concurrent): one core each
+LANE_THREADS = 1
 MAX_SKIPPED_IN_A_ROW = 50  # non-finite updates in a row (VAE or TD3) before training stops with an error
 
 
@@ -680,7 +682,7 @@ class Trainer:
             losses = {**self._vae_phase(vae_earned, stop), **self._td3_phase(td3_earned, stop)}
         else:
             threads = torch.get_num_threads()
-            torch.set_num_threads(1)  # each lane on its own core
+            torch.set_num_threads(LANE_THREADS)
             try:
                 vae = self._lane().submit(self._vae_phase, vae_earned, stop)
                 try:
