@@ -122,6 +122,32 @@ def test_training_with_two_local_workers(tmp_path, encode):
     check_training_with_two_workers(tmp_path, **{"collector.encode": encode})
 
 
+def check_a_seeded_collection_repeats(tmp_path, **changes):
+    """Two collections of one seeded config, 2 envs each, collect the same frames: a batch of random actions,
+    then one of the exploration policy (its Gaussian noise), the same actions and pixels both times; and the
+    two workers draw different random actions."""
+    runs = []
+    for run in range(2):
+        trainer = Trainer(smoke(tmp_path / str(run), "stm", **{"collector.num_workers": 2, **changes}))
+        collection = trainer.make_collection(total_frames=200, init_random_frames=100)
+        try:
+            runs.append([(b[keys.ACTION].clone(), b["next", keys.PIXELS].clone()) for b in collection])
+        finally:
+            collection.shutdown()
+            trainer.close()
+    first, second = runs
+    assert len(first) == len(second) == 2
+    for (actions, pixels), (again, pixels_again) in zip(first, second, strict=True):
+        assert actions.shape == (2, 50, 2)
+        assert torch.equal(actions, again) and torch.equal(pixels, pixels_again)
+    assert not torch.equal(first[0][0][0], first[0][0][1]), "each worker draws its own random actions"
+
+
+@pytest.mark.parametrize("encode", ["main", "worker"])
+def test_a_seeded_collection_with_two_local_workers_repeats(tmp_path, encode):
+    check_a_seeded_collection_repeats(tmp_path, **{"collector.encode": encode})
+
+
 @pytest.fixture(scope="module")
 def ray_cluster():
     import gc
@@ -146,3 +172,8 @@ def test_ray_workers_encode_with_trained_weights(tmp_path, ray_cluster):
 @pytest.mark.timeout(900)
 def test_training_with_ray_collectors(tmp_path, ray_cluster):
     check_training_with_two_workers(tmp_path, **{"collector.backend": "ray"})
+
+
+@pytest.mark.timeout(900)
+def test_a_seeded_collection_with_ray_collectors_repeats(tmp_path, ray_cluster):
+    check_a_seeded_collection_repeats(tmp_path, **{"collector.backend": "ray"})

@@ -82,8 +82,8 @@ class PolicyWithEncoder(TensorDictModuleBase):
 class EncoderCollector(Collector):
     """A ``Collector`` whose env encodes with the encoder inside its :class:`PolicyWithEncoder` policy.
 
-    Used as ``collector_class`` of the Ray collector: the received policy weights then update the
-    encoder the env encodes with.
+    Used as ``collector_class`` of the worker processes (``MultiSyncCollector``) and of the Ray collector: the
+    received policy weights then update the encoder the env encodes with.
     """
 
     def __init__(self, *args, **kwargs) -> None:
@@ -92,6 +92,17 @@ class EncoderCollector(Collector):
         encode = find_vae_encode(self.env)
         if carriers and encode is not None:
             encode.use_encoder(carriers[0].encoder)
+
+    def set_seed(self, seed: int, static_seed: bool = False) -> int:
+        """``Collector.set_seed`` (the env's seed), and this process's torch generator seeded with ``seed``.
+
+        The random actions of the initial frames and the exploration noise come from that generator, and a
+        worker process (local or Ray) starts with it seeded from the operating system: unseeded, two runs of
+        one seed collect different frames. TorchRL's ``MultiSyncCollector.set_seed`` seeds it in its workers as
+        well; a Ray collector's does not."""
+        out = super().set_seed(seed, static_seed=static_seed)
+        torch.manual_seed(seed)  # this collector is its process's only user of the generator
+        return out
 
 
 class WorkerCollection:
@@ -104,7 +115,10 @@ class WorkerCollection:
         transforms: ``() -> Compose`` of the state construction for ``encode="main"``.
         policy: the exploration policy.
         vae (nn.Module | None): the VAE being trained (``None`` for models that read pixels).
-        seeds: one env seed per worker.
+        seeds: one env seed per worker. Worker processes (``encode="worker"``, Ray) are then seeded with TorchRL's
+            ``set_seed(seeds[0])``: each worker's env and its process's torch generator (random actions,
+            exploration noise), the first with ``seeds[0]`` and each next one with the seed its predecessor's env
+            returns, so that a seeded run collects the same frames again.
         backend: ``"local"`` or ``"ray"``; see the module docstring.
         encode: ``"main"`` or ``"worker"``; see the module docstring.
         device: where ``policy`` lives (a GPU only with one env or ``encode="main"``).
@@ -179,9 +193,11 @@ class WorkerCollection:
                     weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
                     **common,
                 )
+                self.collector.set_seed(seeds[0])
                 self.update_weights()
         else:
             self.collector, self._carrier = self._ray(make_env, policy, vae, seeds, common, ray_init or {})
+            self.collector.set_seed(seeds[0])
             self.update_weights()  # before the first batch, random or not
 
     def _ray(self, make_env, policy, vae, seeds, common, ray_init):
