@@ -57,7 +57,15 @@ def test_packaging_metadata():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())
     setuptools = project["tool"]["setuptools"]
     folders = sorted(".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "torchrl_vaenav").rglob("__init__.py"))
-    assert sorted(setuptools["packages"]) == sorted([*folders, "torchrl_vaenav.recipes"])
+    # the recipes' Hydra config folders (YAML only) are listed too, each shipping its YAML files as package data:
+    # unlisted, setuptools warns that it would ignore them ("Package would be ignored")
+    configs = sorted(
+        ".".join(("torchrl_vaenav", *p.relative_to(ROOT).parts))
+        for p in [ROOT / "recipes/config", *(ROOT / "recipes/config").iterdir()]
+        if p.is_dir()
+    )
+    assert sorted(setuptools["packages"]) == sorted([*folders, "torchrl_vaenav.recipes", *configs])
+    assert all(setuptools["package-data"][c] == ["*.yaml"] for c in configs)
     assert setuptools["package-dir"] == {"torchrl_vaenav.recipes": "recipes"}
     assert "py.typed" in setuptools["package-data"]["torchrl_vaenav"] and (ROOT / "torchrl_vaenav/py.typed").is_file()
     extras = project["project"]["optional-dependencies"]
