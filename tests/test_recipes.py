@@ -170,3 +170,20 @@ def test_bench_train_compiles_for_every_thread_count_the_run_uses(monkeypatch):
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(threads)
+
+
+def test_bench_train_core_bound_counts_a_core_per_env_and_per_lane():
+    """`bench train`'s bound: collection counts one core per env collecting (no more than the cores), each lane's
+    update seconds one core; the frames/s bound is the frames over the core-seconds spread on every core. No
+    bound when the updates did not run in one-thread lanes (their core use is then unknown)."""
+    from torchrl_vaenav.bench.train import core_bound
+
+    seconds = {"collect": 8.55, "td3": 15.2, "vae": 18.3, "refresh": 0.0}
+    two = core_bound(frames=1600, seconds=seconds, workers=2, cores=2, one_thread_lanes=True)
+    assert two["core_seconds"] == {"collect": 17.1, "td3": 15.2, "vae": 18.3, "refresh": 0.0, "total": 50.6}
+    assert two["frames_per_s_bound"] == 63.2  # 1600 frames / (50.6 core-s / 2 cores)
+    one = core_bound(frames=1600, seconds=seconds, workers=1, cores=2, one_thread_lanes=True)
+    assert one["core_seconds"]["collect"] == 8.6 and one["frames_per_s_bound"] == 76.1  # 1600 / (42.05 / 2)
+    assert core_bound(frames=1600, seconds=seconds, workers=4, cores=2, one_thread_lanes=True) == two
+    none = core_bound(frames=1600, seconds=seconds, workers=2, cores=2, one_thread_lanes=False)
+    assert none["frames_per_s_bound"] is None and "one-thread concurrent lanes" in none["bound_note"]

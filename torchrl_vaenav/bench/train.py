@@ -4,6 +4,10 @@ Runs :class:`~torchrl_vaenav.training.Trainer` for ``frames`` env frames after `
 (no evaluation, CSV logging) and reports env frames/s, TD3 and VAE updates/s and the seconds spent
 collecting (render + VAE encode + policy), in TD3 updates, in VAE updates. A separate loop over the same
 env splits collection into its render and encode parts.
+
+It also prints what bounds such a run on this machine's cores (:func:`core_bound`): the core-seconds its parts
+took, the frames/s it would reach if that work kept every core busy all the time, and the share of that bound
+the run reached (how well the loop overlaps its parts).
 """
 
 from __future__ import annotations
@@ -47,6 +51,37 @@ def _collection_split(cfg: TrainConfig, vae, steps: int = 200) -> dict:
     }
 
 
+def core_bound(*, frames: int, seconds: dict, workers: int, cores: int, one_thread_lanes: bool) -> dict:
+    """The work of a run in core-seconds, and the frames/s that work allows on ``cores`` cores with none idle.
+
+    ``seconds`` holds the wall seconds of each part of the loop (``collect``, ``td3``, ``vae``, ``refresh``).
+    Collection counts one core per env collecting (``workers`` of them, each in its process; one env in the
+    main process counts one core, its encode's second torch thread left out); each second of updates or
+    refresh counts one core, which holds when the TD3 and VAE updates run in their concurrent lanes of one
+    torch thread each (``one_thread_lanes``). Without those lanes an update may use more than one core, the
+    count would be too low and the bound too high, so none is given (``None``, with the reason).
+    """
+    if not one_thread_lanes:
+        return {
+            "core_seconds": None,
+            "frames_per_s_bound": None,
+            "bound_note": "no bound: the updates did not run in one-thread concurrent lanes (vae.concurrent with "
+            "the VAE trained), so their core-seconds are not known",
+        }
+    parts = {
+        "collect": seconds["collect"] * min(workers, cores),
+        "td3": seconds["td3"],
+        "vae": seconds["vae"],
+        "refresh": seconds.get("refresh", 0.0),
+    }
+    total = sum(parts.values())
+    return {
+        "core_seconds": {**{k: round(v, 1) for k, v in parts.items()}, "total": round(total, 1)},
+        "cores": cores,
+        "frames_per_s_bound": round(frames / (total / cores), 1) if total else None,
+    }
+
+
 def run(
     *,
     model: str,
@@ -86,6 +121,16 @@ def run(
         split = _collection_split(cfg, trainer.vae)
         trainer.close()
     loop = t.collect + t.td3 + t.vae + t.refresh
+    fps = c.frames / c.train_seconds
+    bound = core_bound(
+        frames=c.frames,
+        seconds={"collect": t.collect, "td3": t.td3, "vae": t.vae, "refresh": t.refresh},
+        workers=workers,
+        cores=len(os.sched_getaffinity(0)),
+        one_thread_lanes=cfg.vae.concurrent and frozen_vae is None and c.vae_updates > 0,
+    )
+    if bound["frames_per_s_bound"]:
+        bound["share_of_bound"] = round(fps / bound["frames_per_s_bound"], 3)
     return {
         "model": model,
         "torch_threads": torch.get_num_threads(),
@@ -99,7 +144,7 @@ def run(
         "compile": compile,
         "compile_seconds": compile_seconds,
         "frozen_vae": frozen_vae,
-        "env_frames_per_s": round(c.frames / c.train_seconds, 1),
+        "env_frames_per_s": round(fps, 1),
         "td3_updates_per_s": round(c.td3_updates / t.td3, 1) if t.td3 else None,
         "vae_updates_per_s": round(c.vae_updates / t.vae, 2) if t.vae else None,
         "seconds": {"collect": round(t.collect, 1), "td3": round(t.td3, 1), "vae": round(t.vae, 1)},
@@ -107,6 +152,7 @@ def run(
         "ms_per_td3_update": round(1e3 * t.td3 / c.td3_updates, 1) if c.td3_updates else None,
         "ms_per_vae_update": round(1e3 * t.vae / c.vae_updates, 1) if c.vae_updates else None,
         **split,
+        **bound,
     }
 
 
@@ -136,6 +182,7 @@ def _compile(trainer: Trainer) -> float:
 
 
 COMPARED = ("env_frames_per_s", "ms_per_td3_update", "ms_per_vae_update")
+BOUND = ("frames_per_s_bound", "share_of_bound")  # printed by this checkout's runs only (an older one may lack them)
 
 
 def _run_in(checkout: Path, options: dict) -> dict:
@@ -167,6 +214,7 @@ def compare(ref: str, *, repeats: int = 3, this_only: dict | None = None, **opti
         runs["ref"].append(_run_in(ref_dir, options))
         runs["this"].append(_run_in(here, {**options, **this_only}))
     medians = {side: {k: _median([r.get(k) for r in rs]) for k in COMPARED} for side, rs in runs.items()}
+    medians["this"].update({k: _median([r.get(k) for r in runs["this"]]) for k in BOUND})
     return {
         "model": options["model"],
         "ref": str(ref_dir),
@@ -174,7 +222,7 @@ def compare(ref: str, *, repeats: int = 3, this_only: dict | None = None, **opti
         "repeats": repeats,
         "this_only": this_only,
         "runs": {
-            side: [{k: r.get(k) for k in (*COMPARED, "td3_updates", "vae_updates")} for r in rs]
+            side: [{k: r.get(k) for k in (*COMPARED, "td3_updates", "vae_updates", *BOUND) if k in r} for r in rs]
             for side, rs in runs.items()
         },
         "median": medians,
