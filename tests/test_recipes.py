@@ -110,7 +110,10 @@ def test_bench_train_ref_runs_the_levers_in_this_checkout_only(tmp_path, monkeyp
 
     def fake_run(argv, cwd, **kwargs):
         calls.append((Path(cwd), argv))
-        return types.SimpleNamespace(returncode=0, stdout=json.dumps({"env_frames_per_s": 10.0}), stderr="")
+        printed = {"env_frames_per_s": 10.0}
+        if Path(cwd) == ROOT:  # this checkout's runs print their bound; the reference's may not
+            printed.update(frames_per_s_bound=20.0, share_of_bound=0.5, core_seconds={"total": 160.0})
+        return types.SimpleNamespace(returncode=0, stdout=json.dumps(printed), stderr="")
 
     monkeypatch.setattr(bench_train.subprocess, "run", fake_run)
     result = bench_train.compare(
@@ -138,6 +141,9 @@ def test_bench_train_ref_runs_the_levers_in_this_checkout_only(tmp_path, monkeyp
     ]
     assert result["this_only"] == {"compile": True, "workers": 2, "encode": "worker"}
     assert result["speedup_env_frames_per_s"] == 1.0
+    assert result["runs"]["ref"] == [{"env_frames_per_s": 10.0}]
+    assert result["runs"]["this"][0]["core_seconds"] == {"total": 160.0}
+    assert result["median"]["this"]["share_of_bound"] == 0.5 and "share_of_bound" not in result["median"]["ref"]
 
 
 def test_bench_train_compiles_for_every_thread_count_the_run_uses(monkeypatch):

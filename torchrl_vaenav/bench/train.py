@@ -183,6 +183,7 @@ def _compile(trainer: Trainer) -> float:
 
 COMPARED = ("env_frames_per_s", "ms_per_td3_update", "ms_per_vae_update")
 BOUND = ("frames_per_s_bound", "share_of_bound")  # printed by this checkout's runs only (an older one may lack them)
+KEPT = (*COMPARED, "td3_updates", "vae_updates", *BOUND, "core_seconds")  # of each run, where the run printed it
 
 
 def _run_in(checkout: Path, options: dict) -> dict:
@@ -221,10 +222,7 @@ def compare(ref: str, *, repeats: int = 3, this_only: dict | None = None, **opti
         "this": str(here),
         "repeats": repeats,
         "this_only": this_only,
-        "runs": {
-            side: [{k: r.get(k) for k in (*COMPARED, "td3_updates", "vae_updates", *BOUND) if k in r} for r in rs]
-            for side, rs in runs.items()
-        },
+        "runs": {side: [{k: r[k] for k in KEPT if k in r} for r in rs] for side, rs in runs.items()},
         "median": medians,
         "speedup_env_frames_per_s": _ratio(medians["this"]["env_frames_per_s"], medians["ref"]["env_frames_per_s"]),
         "td3_update_ratio": _ratio(medians["ref"]["ms_per_td3_update"], medians["this"]["ms_per_td3_update"]),
