@@ -36,6 +36,21 @@ def test_outputs_and_gradients_reach_the_encoder():
     assert first_conv.grad is not None and first_conv.grad.abs().sum() > 0
 
 
+def test_compute_is_forward_without_the_process_wide_modes():
+    """`compute` returns what `forward` does (the same posterior draw from the same generator) and, unlike
+    LossModule's wrapped `forward`, never sets the process's exploration type."""
+    from torchrl.envs.utils import exploration_type
+
+    vae, data = ConvVAE(), batch()
+    seen = []
+    hook = vae.register_forward_hook(lambda *_: seen.append(exploration_type()))
+    forward = VAELoss(vae, generator=torch.Generator().manual_seed(3))(data)
+    compute = VAELoss(vae, generator=torch.Generator().manual_seed(3)).compute(data)
+    hook.remove()
+    assert all(torch.equal(forward[k], compute[k]) for k in forward.keys())
+    assert seen[0] is not None and seen[1] is None  # inside forward the loss's mode is set; inside compute not
+
+
 def test_overfitting_a_small_batch():
     torch.manual_seed(0)
     data = collect_frames(40, seed=3, progress=False)[::10]  # 4 distinct frames along a flight

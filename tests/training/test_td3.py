@@ -335,6 +335,26 @@ def test_concurrent_vae_updates_repeat_exactly(tmp_path):
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
 
 
+def test_concurrent_vae_updates_leave_the_process_modes_as_they_were(tmp_path):
+    """TorchRL's LossModule.forward sets the exploration and recurrent modes for the whole process and restores
+    them on exit; the VAE lane computes its loss without them (VAELoss.compute), so the TD3 updates beside it are
+    the only thread that sets them and a run leaves them as it found them. (Before, the two lanes' entries and
+    exits interleaved and left ExplorationType.DETERMINISTIC set after a run: the next collector built in the
+    process then drew one random number less while it checked its policy, and a second seeded run in the same
+    process trained differently from the first.)"""
+    from torchrl.envs.utils import exploration_type, set_exploration_type
+    from torchrl.modules.tensordict_module.rnn import recurrent_mode, set_recurrent_mode
+
+    cfg = smoke(tmp_path, "stm", **{"eval.final_flights": 0, "vae.concurrent": True, "optim.utd_ratio": 1.0})
+    trainer = Trainer(cfg)
+    with set_exploration_type(None), set_recurrent_mode(None):  # the process's modes unset, whatever ran before
+        result = trainer.run()
+        after = exploration_type(), recurrent_mode()
+    trainer.close()
+    assert result.counters.vae_updates > cfg.vae.warmup_updates
+    assert after == (None, None)
+
+
 def test_freezing_the_vae_refreshes_the_buffer_once_the_updates_are_done(tmp_path, monkeypatch):
     cfg = smoke(tmp_path, "stm", **{"eval.final_flights": 0, "vae.freeze_after": 4, "vae.concurrent": True})
     trainer = Trainer(cfg)
@@ -346,3 +366,23 @@ def test_freezing_the_vae_refreshes_the_buffer_once_the_updates_are_done(tmp_pat
     # the warm-up (2 updates) ends with a refresh; the batch that passes 4 updates freezes the VAE and refreshes
     assert refreshed_at[0] == cfg.vae.warmup_updates and len(refreshed_at) == 2 and refreshed_at[1] >= 4
     assert result.counters.vae_updates == refreshed_at[1], "no VAE update after the freeze"
+
+
+@pytest.mark.parametrize("warmup", [0, 2])
+def test_concurrent_vae_updates_wait_only_for_a_warm_up(tmp_path, monkeypatch, warmup):
+    """With vae.concurrent, the batch that runs the VAE's warm-up runs its VAE updates before the TD3 updates on this
+    thread; every other batch, and with no warm-up every batch, runs them in the VAE lane."""
+    import threading
+
+    cfg = smoke(tmp_path, "stm", **{"eval.final_flights": 0, "vae.concurrent": True, "vae.warmup_updates": warmup})
+    trainer = Trainer(cfg)
+    threads = []
+    phase = trainer._vae_phase
+    monkeypatch.setattr(
+        trainer, "_vae_phase", lambda *a: (threads.append(threading.current_thread().name), phase(*a))[1]
+    )
+    result = trainer.run()
+    trainer.close()
+    assert len(threads) >= 2 and result.counters.vae_updates > warmup
+    lane = [name.startswith("vae-updates") for name in threads]
+    assert lane == [warmup == 0] + [True] * (len(threads) - 1), threads

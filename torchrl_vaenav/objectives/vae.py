@@ -89,6 +89,17 @@ class VAELoss(LossModule):
         return [self.pixels_key, self.depth_key]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.compute(tensordict)
+
+    def compute(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """What :meth:`forward` returns, without the switches TorchRL's ``LossModule`` wraps every ``forward`` in.
+
+        Those switches (``set_exploration_type`` and ``set_recurrent_mode``) set a mode for the whole process on
+        entry and put back the one they found on exit; two threads that compute TorchRL losses at once (the
+        trainer's VAE lane beside its TD3 updates) interleave their entries and exits and can leave the process
+        in the wrong mode after both are done. The VAE reads neither mode, so a thread computing this loss beside
+        another loss calls ``compute``.
+        """
         pixels = tensordict.get(self.pixels_key)
         depth = tensordict.get(self.depth_key)
         if depth.shape[-3:] != (1, *pixels.shape[-2:]):

@@ -468,7 +468,9 @@ class Trainer:
     def _vae_update(self) -> dict:
         entries = [keys.PIXELS, keys.DEPTH]
         sample = sample_entries(self.buffer, self.cfg.vae.batch_size, entries, generator=self.vae_rng).to(self.device)
-        out = self.vae_loss(sample)
+        # compute, not forward: forward enters TorchRL's process-wide exploration and recurrent modes, and the
+        # TD3 updates on the other lane enter them at the same time (VAELoss.compute)
+        out = self.vae_loss.compute(sample)
         opt = self.optimizers["vae"]
         opt.zero_grad()
         out["loss"].backward()
@@ -676,9 +678,12 @@ class Trainer:
 
     def _updates(self, vae_earned: int, td3_earned: int, stop) -> dict:
         """A batch's VAE updates, then its TD3 updates; with ``vae.concurrent`` the VAE's run on a second thread
-        while the TD3 updates run on this one (each with one torch thread)."""
+        while the TD3 updates run on this one (each with one torch thread), once the VAE's warm-up is done (the
+        TD3 updates wait for it: it ends with a refresh of the states they read); without a warm-up
+        (``vae.warmup_updates=0``) from the first batch on."""
         trainable = self._vae_trainable()
-        if not (self.cfg.vae.concurrent and trainable and self.counters.vae_warm and vae_earned):
+        warm = self.counters.vae_warm or not self.cfg.vae.warmup_updates
+        if not (self.cfg.vae.concurrent and trainable and warm and vae_earned):
             losses = {**self._vae_phase(vae_earned, stop), **self._td3_phase(td3_earned, stop)}
         else:
             threads = torch.get_num_threads()
