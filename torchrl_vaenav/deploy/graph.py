@@ -23,7 +23,8 @@ mobilenet      ``frame``                                                        
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import math
+from dataclasses import asdict, dataclass, fields
 
 import torch
 from torch import nn
@@ -34,11 +35,30 @@ from torchrl_vaenav.models.agents import Actor
 from torchrl_vaenav.models.vae import Encoder
 
 IMU_SIZE = IMU_DIM
+# What a spec may say (a spec read from a file is checked against these before anything is built from it).
+MAX_FRAMES = 64
+MAX_STATE_SIZE = 4096
+MAX_IMAGE_SIDE = 4096  # pixels
+MAX_SPEED = 10.0  # m/s: ten times the simulator's UAV; beyond it a spec is refused as absurd
+MAX_CONTROL_HZ = 1000.0
 
 
 @dataclass(frozen=True)
 class PilotSpec:
-    """What a runtime needs to know about a graph (stored beside an exported model)."""
+    """What a runtime needs to know about a graph (stored beside an exported model).
+
+    Args:
+        model: a name of :data:`~torchrl_vaenav.models.MODELS`.
+        frames: states in the stack (1 for the unstacked models, 2 to ``MAX_FRAMES`` for the stacked ones).
+        state_size: size of one state vector (0 for mobilenet, which reads pixels).
+        height, width: the frame's size (pixels, 1 to ``MAX_IMAGE_SIDE``).
+        max_speed: the speed of an action of +-1 (m/s, above 0 and at most ``MAX_SPEED``).
+        control_hz: decisions per second (above 0 and at most ``MAX_CONTROL_HZ``).
+
+    Raises:
+        ValueError: a field of the wrong type or outside its range, naming the field and what is accepted
+            (a spec read from a file is data: it is checked before anything is built from it).
+    """
 
     model: str
     frames: int
@@ -47,6 +67,50 @@ class PilotSpec:
     width: int
     max_speed: float
     control_hz: float
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.model, str):
+            raise ValueError(f"pilot spec: model must be a string, got {type(self.model).__name__}")
+        try:
+            model = model_spec(self.model)
+        except ValueError as err:  # naming the accepted models
+            raise ValueError(f"pilot spec: {err}") from None
+        frames = (2, MAX_FRAMES) if model.stacked else (1, 1)
+        state = (0, 0) if not model.features else (model.feature_size(latent_dim=1), MAX_STATE_SIZE)
+        for name, (low, high) in {
+            "frames": frames,
+            "state_size": state,
+            "height": (1, MAX_IMAGE_SIDE),
+            "width": (1, MAX_IMAGE_SIDE),
+        }.items():
+            value = getattr(self, name)
+            if type(value) is not int or not low <= value <= high:
+                raise ValueError(
+                    f"pilot spec: {name} must be an integer in [{low}, {high}] for model {self.model!r}, got {value!r}"
+                )
+        for name, high, unit in (("max_speed", MAX_SPEED, " m/s"), ("control_hz", MAX_CONTROL_HZ, " Hz")):
+            value = getattr(self, name)
+            if type(value) not in (int, float) or not math.isfinite(value) or not 0 < value <= high:
+                raise ValueError(f"pilot spec: {name} must be a finite number in (0, {high:g}]{unit}, got {value!r}")
+
+    @classmethod
+    def from_dict(cls, data, *, source: str = "pilot spec") -> PilotSpec:
+        """The spec held by ``data`` (a parsed JSON object), with exactly the fields of :class:`PilotSpec`.
+
+        Raises:
+            ValueError: not an object, missing or unknown fields, or a field as :class:`PilotSpec` refuses
+                it; the message starts with ``source``.
+        """
+        names = [f.name for f in fields(cls)]
+        if not isinstance(data, dict):
+            raise ValueError(f"{source}: the pilot spec is not a JSON object, got {type(data).__name__}")
+        missing, unknown = [n for n in names if n not in data], sorted(set(map(str, data)) - set(names))
+        if missing or unknown:
+            raise ValueError(f"{source}: the pilot spec lacks {missing} / has unknown {unknown}; accepted: {names}")
+        try:
+            return cls(**data)
+        except ValueError as err:
+            raise ValueError(f"{source}: {err}") from None
 
     @property
     def stacked(self) -> bool:
@@ -92,11 +156,16 @@ class PolicyGraph(nn.Module):
         parts = [entries[k] for k in model_spec(self.spec.model).features]
         return torch.cat(parts) if len(parts) > 1 else parts[0]
 
-    def forward(self, frame, imu=None, history=None, first=None):
+    def forward(self, frame, *rest):
+        """``rest`` is the model's inputs after ``frame`` (``spec.input_names()``), in that order: ``imu`` only
+        for ``stm``, so ``continuous`` takes ``(frame, history, first)``."""
+        rest = list(rest)
+        imu = rest.pop(0) if self.spec.uses_imu else None
+        history, first = rest if self.spec.stacked else (None, None)
         pixels = frame.permute(2, 0, 1)  # HWC (as cameras give it) -> CHW (as the env stores it)
         if not self.spec.uses_vae:  # the network reads the pixels itself
             return torch.tanh(self.actor(pixels.unsqueeze(0))[0])
-        state = self._state(pixels, imu if self.spec.uses_imu else None)
+        state = self._state(pixels, imu)
         if not self.spec.stacked:
             return torch.tanh(self.actor(state.unsqueeze(0))[0])
         previous = torch.where(first, state.unsqueeze(0).expand_as(history), history)
@@ -141,6 +210,4 @@ def policy_graph(agent) -> PolicyGraph:
         max_speed=sim.max_speed,
         control_hz=cfg.env.control_hz,
     )
-    if spec.stacked and spec.frames < 2:
-        raise ValueError(f"a stacked model needs frames >= 2 to export, got {spec.frames}")
     return PolicyGraph(spec, actor_net, encoder).eval()

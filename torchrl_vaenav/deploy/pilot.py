@@ -22,10 +22,15 @@ import numpy as np
 import torch
 
 from torchrl_vaenav.checkpoint import atomic_write
-from torchrl_vaenav.deploy.archive import check_program_archive
+from torchrl_vaenav.deploy.archive import UnsafeArchiveError, check_program_archive
 from torchrl_vaenav.deploy.graph import IMU_SIZE, PilotSpec, PolicyGraph, policy_graph
+from torchrl_vaenav.deploy.onnx_model import check_onnx_model
 
 META_KEY = "torchrl_vaenav.pilot"
+
+
+class PilotOutputError(ValueError):
+    """The graph returned a command that is not finite or not in [-1, 1]: the tick is refused, not clipped."""
 
 
 def _graph(source) -> PolicyGraph:
@@ -72,12 +77,18 @@ class Pilot:
     """Per control tick: an RGB frame and the 10 IMU values in, ``(vy, vz)`` in m/s out.
 
     The pilot keeps the frame history of the stacked models itself; call :meth:`reset` at a flight's
-    start. Build one with :meth:`from_checkpoint` (torch), :meth:`from_onnx` (onnxruntime) or
-    :meth:`from_program` (a ``torch.export`` archive).
+    start. Build one with :meth:`from_checkpoint` (torch; the loader for files from anywhere: weights and a
+    validated configuration, the graph built from this package's code), :meth:`from_onnx` (onnxruntime) or
+    :meth:`from_program` (a ``torch.export`` archive); the last two accept only exactly what
+    :func:`export_onnx` / :func:`export_program` write.
 
     Raises:
         ValueError: from :meth:`act` and ``__call__``, for a frame that is not ``uint8 [H, W, 3]`` of the
             graph's size or IMU values that are not 10 finite numbers.
+        PilotOutputError: from :meth:`act` and ``__call__``, when the graph returns an action that is not 2
+            finite values in [-1, 1] (or a history of the wrong shape or not finite). Nothing is clipped:
+            the tick is refused, the history is left as it was, and the caller's fallback (hover, stop)
+            decides what the UAV does.
     """
 
     def __init__(self, spec: PilotSpec, run, backend: str) -> None:
@@ -89,6 +100,17 @@ class Pilot:
     # ------------------------------------------------------------------------------ builders
     @classmethod
     def from_checkpoint(cls, path: str | Path) -> Pilot:
+        """Fly a training checkpoint (``latest.pt``, ``best.pt``) or the smaller file of
+        :func:`~torchrl_vaenav.agent_io.save_agent`.
+
+        The safe loader for a file from an untrusted source: it is read with ``torch.load(weights_only=True)``
+        and its digest checked, its configuration validated, and the graph is this package's own code with
+        the file's weights loaded into it; nothing from the file is run.
+
+        Raises:
+            CheckpointError: missing, corrupt or foreign files, an invalid configuration, or weights that do
+                not fit the model.
+        """
         graph = _graph(path)
         return cls(graph.spec, _torch_runner(graph), "torch")
 
@@ -97,19 +119,17 @@ class Pilot:
         """Load a ``.pt2`` written by :func:`export_program`.
 
         The archive is read once and checked by :func:`~torchrl_vaenav.deploy.archive.check_program_archive`
-        before ``torch.export.load`` sees those same bytes: pickled or opaque entries, guard code, symbolic
-        expressions and targets other than ATen operators are refused (``ValueError``), so loading runs no
-        code from the file.
+        before ``torch.export.load`` sees those same bytes, through the zip reader torch uses: anything that is
+        not exactly what :func:`export_program` writes (another operator, another reader's view of the zip,
+        pickled or opaque entries, guard code, symbolic expressions) is refused, and so is a spec with a
+        field out of range (``ValueError``); loading runs no code from the file.
         """
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no exported program")
         data = path.read_bytes()  # checked and loaded from memory: the file cannot change in between
         fields = check_program_archive(data, source=str(path))
-        try:
-            spec = PilotSpec(**fields)
-        except TypeError as err:
-            raise ValueError(f"{path}: extra/pilot.json is not a pilot spec: {err}") from None
+        spec = PilotSpec.from_dict(fields, source=f"{path}: extra/pilot.json")
         extra = {"pilot.json": ""}
         try:
             with warnings.catch_warnings():  # "no complete tensor found": the weights are on the CPU
@@ -121,22 +141,31 @@ class Pilot:
 
     @classmethod
     def from_onnx(cls, path: str | Path, *, threads: int = 1) -> Pilot:
+        """Load a ``.onnx`` written by :func:`export_onnx` into onnxruntime.
+
+        The file is read once and checked by :func:`~torchrl_vaenav.deploy.onnx_model.check_onnx_model`:
+        external data, custom domains, functions, subgraphs and operators that :func:`export_onnx` never
+        emits are refused (``ValueError``), and so is a spec with a field out of range; the session is made
+        from the checked bytes, so onnxruntime reads no other file.
+        """
         import onnxruntime as ort
 
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no ONNX model")
+        model, meta = check_onnx_model(path.read_bytes(), meta_key=META_KEY, source=str(path))
+        try:
+            fields = json.loads(meta)
+        except json.JSONDecodeError as err:
+            raise UnsafeArchiveError(f"{path}: its {META_KEY!r} metadata is not JSON: {err}") from None
+        spec = PilotSpec.from_dict(fields, source=f"{path}: {META_KEY} metadata")
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
         try:
-            session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-            meta = session.get_modelmeta().custom_metadata_map
-            spec = PilotSpec(**json.loads(meta[META_KEY]))
-        except KeyError:
-            raise ValueError(f"{path} has no {META_KEY!r} metadata: not exported by torchrl_vaenav") from None
+            session = ort.InferenceSession(model, options, providers=["CPUExecutionProvider"])
         except Exception as err:
-            raise ValueError(f"{path} is not a loadable ONNX model: {err}") from None
+            raise ValueError(f"{path} is not a loadable ONNX model: {str(err).strip().splitlines()[0]}") from None
         names = spec.input_names()
 
         def run(frame, imu, history, first):
@@ -164,16 +193,33 @@ class Pilot:
         bad = np.flatnonzero(~np.isfinite(imu))
         if bad.size:
             raise ValueError(f"imu must be finite; got {imu[bad[0]]} at index {bad[0]}")
-        return np.ascontiguousarray(frame), imu
+        return np.array(frame, order="C"), imu  # a copy: the graph never holds the caller's buffer
 
     def act(self, frame: np.ndarray, imu) -> np.ndarray:
-        """The actor's action in [-1, 1] (the env's action), ``[2]`` float32."""
+        """The actor's action in [-1, 1] (the env's action), ``[2]`` float32.
+
+        Raises:
+            PilotOutputError: the graph's action is not 2 finite values in [-1, 1]; the history stays as it
+                was (see the class doc).
+        """
         frame, imu = self._check(frame, imu)
-        action, history = self._run(frame, imu, self._history, self._first)
+        action, history = self._run(frame, imu, self._history.copy(), self._first)
+        action = np.asarray(action, dtype=np.float32)
+        if action.shape != (2,) or not np.all(np.isfinite(action)) or np.any(np.abs(action) > 1):
+            raise PilotOutputError(
+                f"the {self.backend} graph returned the action {action.tolist()}; a command is 2 finite values in "
+                f"[-1, 1] (times max_speed = {self.spec.max_speed:g} m/s): tick refused, nothing sent"
+            )
         if self.spec.stacked:
+            history = np.asarray(history, dtype=np.float32)
+            if history.shape != self._history.shape or not np.all(np.isfinite(history)):
+                raise PilotOutputError(
+                    f"the {self.backend} graph returned a history of shape {list(history.shape)} with non-finite "
+                    f"values or of the wrong shape; expected finite {list(self._history.shape)}: tick refused"
+                )
             self._history = history
         self._first = False
-        return np.asarray(action, dtype=np.float32)
+        return action
 
     def __call__(self, frame: np.ndarray, imu) -> np.ndarray:
         """``(vy, vz)`` in m/s."""
