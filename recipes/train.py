@@ -103,6 +103,7 @@ def main(cfg: DictConfig) -> None:
     if result.last_eval is not None and not result.interrupted:
         print(flight_summary_line(result.last_eval, title=f"final evaluation ({result.last_eval['flights']} flights)"))
     print(f"run directory: {Path(config.output_dir).resolve()}")
+    print(result.disk_line())
     if result.interrupted:  # scripts/study.sh takes a result.json as "this run is finished": none here
         return
     # written last and atomically

@@ -97,6 +97,7 @@ BAD = [  # (field, value, message)
     ),
     ("replay_buffer.batch_size", -1, f"replay_buffer.batch_size {INTEGER} > 0"),
     ("replay_buffer.checkpoint", "yes", r"replay_buffer\.checkpoint must be true or false, got 'yes'"),
+    ("replay_buffer.keep_last_dump", 1, r"replay_buffer\.keep_last_dump must be true or false, got 1"),
     ("optim.actor_lr", 0.0, f"optim.actor_lr {NUMBER} > 0"),
     ("optim.critic_lr", INF, f"optim.critic_lr {NUMBER} > 0, got inf"),
     ("optim.gamma", 1.0, r"optim\.gamma must lie in \(0, 1\), got 1\.0"),

@@ -108,6 +108,10 @@ class ReplayBufferConfig:
     # dump the buffer beside each latest.pt (replay_buffer-<frames>-<id>/, the filled part: up to ~64 KB a
     # transition) so that a resumed run continues with it instead of refilling it; false: neither written nor read
     checkpoint: bool = True
+    # once the run finishes, keep the last dump (the one latest.pt names) so that it can be extended with its
+    # buffer (raise collector.total_frames, resume=true); false: a finished run deletes its dumps. While a run
+    # trains (or after it was interrupted) one dump is kept either way
+    keep_last_dump: bool = False
 
 
 @dataclass
@@ -257,6 +261,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _positive("replay_buffer.capacity", cfg.replay_buffer.capacity, integer=True)
     _positive("replay_buffer.batch_size", cfg.replay_buffer.batch_size, integer=True)
     _flag("replay_buffer.checkpoint", cfg.replay_buffer.checkpoint)
+    _flag("replay_buffer.keep_last_dump", cfg.replay_buffer.keep_last_dump)
     if cfg.replay_buffer.batch_size > cfg.replay_buffer.capacity:
         raise ValueError(
             f"replay_buffer.batch_size ({cfg.replay_buffer.batch_size}) is larger than replay_buffer.capacity "

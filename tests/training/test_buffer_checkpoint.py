@@ -1,10 +1,14 @@
 """The replay buffer checkpointed beside latest.pt: dumped atomically, restored on resume, refused (with a
 warning and a refill) when missing, damaged or not the one latest.pt names."""
 
+import contextlib
 import dataclasses
+import hashlib
 import multiprocessing
 import os
+import re
 import signal
+import threading
 import warnings
 from pathlib import Path
 
@@ -16,7 +20,7 @@ from tensordict import NonTensorData, TensorDict
 from torchrl_vaenav.agent_io import CHECKPOINT_KIND
 from torchrl_vaenav.checkpoint import load_checkpoint
 from torchrl_vaenav.config import validate
-from torchrl_vaenav.training import Trainer
+from torchrl_vaenav.training import Trainer, buffer_dump
 from torchrl_vaenav.training import buffer as rb
 from torchrl_vaenav.training.buffer import BufferDumpError, dump_buffer, load_buffer, remove_dumps, stored
 
@@ -146,7 +150,7 @@ def test_a_dump_holding_a_pickle_is_never_unpickled(tmp_path):
         warnings.simplefilter("ignore")
         crafted.memmap(dump / "storage", existsok=True)
     assert any("pickle" in p.name for p in (dump / "storage").rglob("*")), "the crafted dump holds a pickle"
-    record = {**record, "files": rb._digests(dump)}
+    record = {**record, "files": buffer_dump._digests(dump)}
     with pytest.raises(BufferDumpError, match="cannot be read|holds"):
         load_buffer(rb.make_replay_buffer(64), tmp_path / "run", record, frames=10, keys=[*KEYS, "evil"])
     assert not marker.exists(), "the pickle's payload ran"
@@ -154,8 +158,10 @@ def test_a_dump_holding_a_pickle_is_never_unpickled(tmp_path):
 
 # ------------------------------------------------------------------------------------------- the trainer
 def _cfg(tmp_path, **changes):
-    # updates start after 200 frames: a resume at 200 that refilled its buffer would wait another 200
-    cfg = smoke(tmp_path, "stm", **{"eval.final_flights": 0, "eval.every_frames": 10_000, **changes})
+    # updates start after 200 frames: a resume at 200 that refilled its buffer would wait another 200. These runs
+    # are extended once finished: they keep their last dump (replay_buffer.keep_last_dump)
+    changes = {"eval.final_flights": 0, "eval.every_frames": 10_000, "replay_buffer.keep_last_dump": True, **changes}
+    cfg = smoke(tmp_path, "stm", **changes)
     cfg.collector.init_random_frames, cfg.collector.total_frames = 200, 200
     return cfg
 
@@ -213,7 +219,7 @@ def test_a_resume_before_the_random_frames_are_done_finishes_them(tmp_path, monk
     assert (result.counters.td3_updates, result.counters.vae_updates) == (40, 22), "as uninterrupted (see above)"
 
 
-def test_dumps_follow_latest_and_previous(tmp_path):
+def test_one_dump_follows_latest(tmp_path, monkeypatch):
     trainer = Trainer(_cfg(tmp_path))
     out = trainer.out
 
@@ -227,18 +233,59 @@ def test_dumps_follow_latest_and_previous(tmp_path):
             trainer.counters.frames = frames
             trainer.save()
             seen.append(named("latest.pt"))
-            # the dump latest.pt names and the one previous.pt names, no other
-            assert _dumps(out) == sorted(set(seen[-2:])), frames
+            assert _dumps(out) == [seen[-1]], "after a save, the dump latest.pt names and no other"
             if len(seen) > 1:
-                assert named("previous.pt") == seen[-2]
+                assert named("previous.pt") == seen[-2], "previous.pt keeps its record (its dump is gone)"
         # a save with nothing new in the buffer (the final save after a scheduled one) reuses its dump, and
         # previous.pt stays the checkpoint before (not a copy of latest.pt at the same frames)
         previous = (out / "previous.pt").read_bytes()
         trainer.save()
         assert named("latest.pt") == seen[-1] and named("previous.pt") == seen[-2]
-        assert (out / "previous.pt").read_bytes() == previous and _dumps(out) == sorted(seen[-2:])
+        assert (out / "previous.pt").read_bytes() == previous and _dumps(out) == [seen[-1]]
+        assert trainer._peak_disk_bytes > rb.dump_bytes(out), "the dump before was still there at the peak"
+
+        # a dump that does not read back as the buffer is refused before latest.pt names it: latest.pt and
+        # its dump stay as they were, and the new folder is deleted
+        latest = (out / "latest.pt").read_bytes()
+        trainer.buffer.extend(_batch(10, 400))
+        trainer.counters.frames = 400
+        monkeypatch.setattr(buffer_dump, "_listing", lambda path: [])
+        with pytest.raises(BufferDumpError, match="reads back as"):
+            trainer.save()
+        assert (out / "latest.pt").read_bytes() == latest and _dumps(out) == [seen[-1]]
     finally:
         trainer.close()
+
+
+def test_a_finished_run_keeps_no_dump_unless_asked(tmp_path):
+    with pytest.raises(ValueError, match="replay_buffer.keep_last_dump must be true or false, got 1"):
+        validate(_cfg(tmp_path, **{"replay_buffer.keep_last_dump": 1}))
+    cfg = _cfg(tmp_path / "default", **{"replay_buffer.keep_last_dump": False})
+    trainer = Trainer(cfg)
+    result = trainer.run()
+    trainer.close()
+    out = Path(cfg.output_dir)
+    assert _dumps(out) == [] and result.buffer_dump is None
+    assert result.peak_disk_bytes > rb.dump_bytes(out), "the peak held the dumps the finished run deleted"
+    assert "no replay buffer dump kept (replay_buffer.keep_last_dump=true" in result.disk_line()
+    # extending it: a warning that says why, then a refill
+    with pytest.warns(UserWarning, match="does not exist.*refills.*unless replay_buffer.keep_last_dump=true"):
+        Trainer(_resumed(cfg, 300)).close()
+
+    kept = _cfg(tmp_path / "kept")
+    trainer = Trainer(kept)
+    result = trainer.run()
+    trainer.close()
+    named = load_checkpoint(Path(kept.output_dir) / "latest.pt", kind=CHECKPOINT_KIND)["replay_buffer"]["dump"]
+    assert _dumps(kept.output_dir) == [named] and result.buffer_dump == Path(kept.output_dir) / named
+    line = result.disk_line()
+    assert f"replay buffer dump kept to extend the run: {result.buffer_dump} (" in line and " at the peak, " in line
+    # a finished run started again (to fly its evaluation again) reads no buffer and keeps its dump
+    again = Trainer(dataclasses.replace(kept, resume=True))
+    assert not again.buffer_restored and len(again.buffer) == 0
+    again.run()
+    again.close()
+    assert _dumps(kept.output_dir) == [named]
 
 
 @pytest.mark.parametrize(
@@ -286,3 +333,123 @@ def test_replay_buffer_checkpoint_false_writes_and_reads_none(tmp_path):
     again.replay_buffer = dataclasses.replace(cfg.replay_buffer, checkpoint=True)
     with pytest.warns(UserWarning, match="has no replay buffer dump"):
         Trainer(again).close()
+
+
+# ------------------------------------------------------------------------------------------- what a dump may hold
+def _load_in_a_thread(folder, record, frames) -> tuple:
+    """``load_buffer`` in a thread: (whether it returned within 20 s, what it raised)."""
+    raised = []
+
+    def load():
+        try:
+            load_buffer(rb.make_replay_buffer(64), folder, record, frames=frames, keys=KEYS)
+        except BaseException as err:  # handed to the test
+            raised.append(err)
+
+    thread = threading.Thread(target=load, daemon=True)
+    thread.start()
+    thread.join(20)
+    return not thread.is_alive(), raised
+
+
+def test_a_fifo_in_a_dump_is_refused_without_blocking(tmp_path):
+    buffer = _filled(64, 30)
+    record = dump_buffer(buffer, tmp_path, frames=30)
+    fifo = tmp_path / record["dump"] / "storage" / "pixels.memmap"
+    fifo.unlink()
+    os.mkfifo(fifo)
+    try:
+        returned, raised = _load_in_a_thread(tmp_path, record, 30)
+    finally:  # a reader blocked in open() returns once a writer opens the FIFO
+        with contextlib.suppress(OSError):
+            os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+    assert returned, "load_buffer blocked on a FIFO inside the dump"
+    assert len(raised) == 1 and isinstance(raised[0], BufferDumpError)
+    assert re.search(r"holds .*pixels.memmap.* not a plain file", str(raised[0])), raised[0]
+
+
+def test_a_dump_folder_that_is_a_link_is_refused(tmp_path):
+    buffer = _filled(64, 30)
+    record = dump_buffer(buffer, tmp_path / "run", frames=30)
+    dump = tmp_path / "run" / record["dump"]
+    os.rename(dump, tmp_path / "elsewhere")
+    dump.symlink_to(tmp_path / "elsewhere", target_is_directory=True)
+    fresh = rb.make_replay_buffer(64)
+    with pytest.raises(BufferDumpError, match="is a link, not a folder"):
+        load_buffer(fresh, tmp_path / "run", record, frames=30, keys=KEYS)
+    assert len(fresh) == 0
+
+
+class _RacingHashlib:
+    """``hashlib`` for :mod:`~torchrl_vaenav.training.buffer_dump`, but once a digest of each of the dump's ``files``
+    files has been taken, ``change()`` runs: a writer that alters the dump right after it was checked."""
+
+    def __init__(self, files: int, change) -> None:
+        self.left, self.change = files, change
+
+    def _taken(self) -> None:
+        self.left -= 1
+        if self.left == 0:
+            self.change()
+
+    def _wrap(self, digest):
+        hexdigest = digest.hexdigest
+        racing = self
+
+        class Digest:
+            def update(self, data):
+                digest.update(data)
+
+            def hexdigest(self):
+                out = hexdigest()
+                racing._taken()
+                return out
+
+        return Digest()
+
+    def sha256(self, *data):
+        return self._wrap(hashlib.sha256(*data))
+
+    def file_digest(self, f, name):
+        return self._wrap(hashlib.file_digest(f, name))
+
+
+def test_the_transitions_restored_are_the_bytes_checked(tmp_path, monkeypatch):
+    buffer = _filled(64, 30)
+    record = dump_buffer(buffer, tmp_path, frames=30)
+    pixels = tmp_path / record["dump"] / "storage" / "pixels.memmap"
+    monkeypatch.setattr(buffer_dump, "hashlib", _RacingHashlib(len(record["files"]), lambda: _flip_a_byte(pixels)))
+    restored = rb.make_replay_buffer(64)
+    try:
+        load_buffer(restored, tmp_path, record, frames=30, keys=KEYS)
+    except BufferDumpError:
+        return  # refused: as good as reading what was checked
+    assert (stored(restored) == stored(buffer)).all(), "the buffer holds bytes that were changed after the check"
+
+
+def test_removing_a_linked_dump_removes_the_link_only(tmp_path):
+    target = tmp_path / "elsewhere"
+    target.mkdir()
+    (target / "keep.txt").write_text("not the run's")
+    (tmp_path / "run").mkdir()
+    link = tmp_path / "run" / f"{rb.DUMP_PREFIX}100-deadbeef"
+    link.symlink_to(target, target_is_directory=True)
+    assert remove_dumps(tmp_path / "run", keep=set()) == [link.name]
+    assert not os.path.lexists(link) and (target / "keep.txt").read_text() == "not the run's"
+
+
+def test_a_linked_dump_in_the_run_folder_does_not_crash_save(tmp_path):
+    target = tmp_path / "elsewhere"
+    target.mkdir()
+    (target / "keep.txt").write_text("not the run's")
+    trainer = Trainer(_cfg(tmp_path / "run"))
+    try:
+        link = trainer.out / f"{rb.DUMP_PREFIX}50-deadbeef"
+        link.symlink_to(target, target_is_directory=True)
+        trainer.buffer.extend(_batch(10))
+        trainer.counters.frames = 100
+        trainer.save()
+        assert not os.path.lexists(link) and (target / "keep.txt").is_file()
+        assert len(_dumps(trainer.out)) == 1
+    finally:
+        trainer.close()

@@ -7,30 +7,29 @@ stored ``state`` and ``("next", "state")`` (for the VAE models; ``("next", "pixe
 the buffer's public API: the sampler draws indices, ``storage.get`` reads, ``write_count`` tells where a
 full circular buffer writes next.
 
-A buffer is checkpointed beside ``latest.pt`` by :func:`dump_buffer` (TorchRL's storage and writer dumps, in
-a folder written atomically) and restored by :func:`load_buffer`, which checks the dump against the record
-that ``latest.pt`` keeps of it before reading a byte of it, and reads it without unpickling.
+A buffer is checkpointed beside ``latest.pt`` and restored by :mod:`~torchrl_vaenav.training.buffer_dump`
+(:func:`dump_buffer`, :func:`load_buffer`, :func:`remove_dumps`; imported here too).
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
-import shutil
-import uuid
-import warnings
-from pathlib import Path
-
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.data.postprocs import MultiStep
-from torchrl.data.replay_buffers.storages import TensorStorage
 
 from torchrl_vaenav import keys
-from torchrl_vaenav.checkpoint import write_dir_atomic
 from torchrl_vaenav.models import ModelSpec
 from torchrl_vaenav.models.vae import Encoder
+from torchrl_vaenav.training.buffer_dump import (  # noqa: F401 - the buffer's checkpoint, imported with it
+    DUMP_PREFIX,
+    DUMP_RECORD_KEYS,
+    BufferDumpError,
+    dump_buffer,
+    dump_bytes,
+    load_buffer,
+    remove_dumps,
+)
 from torchrl_vaenav.transforms.mirror import mirrored
 
 IS_INIT = "is_init"
@@ -38,8 +37,6 @@ WORKER = "worker"  # int64 [1]: which of the collector's envs produced the trans
 DONE_KEYS = (("next", "reward"), ("next", "done"), ("next", "terminated"))
 
 
-DUMP_PREFIX = "replay_buffer-"  # a buffer dump's folder: replay_buffer-<frames>-<random>, beside latest.pt
-DUMP_RECORD_KEYS = ("dump", "frames", "length", "write_count", "capacity", "files")
 STEPS = "steps_to_next_obs"  # MultiStep's output, which TorchRL's TD(0) target reads: gamma ** steps
 
 
@@ -189,133 +186,3 @@ def refresh_states(
     data[key][order] = state.to(data[key].dtype)
     data["next", key][order] = next_state
     return n
-
-
-# ------------------------------------------------------------------------------------------- checkpoint
-class BufferDumpError(ValueError):
-    """A buffer dump is missing, incomplete, damaged, or does not match its checkpoint or this buffer."""
-
-
-def dump_buffer(buffer: TensorDictReplayBuffer, folder: str | os.PathLike, *, frames: int) -> dict:
-    """Write the buffer's filled part and its writer's state into a new folder
-    ``folder/replay_buffer-<frames>-<random>``, atomically (a temporary folder, fsynced, renamed); returns the
-    record a checkpoint keeps of it.
-
-    The storage is written by TorchRL's own ``TensorStorage.dumps`` (memory-mapped files, one per key, and
-    JSON metadata) over the filled rows only: a buffer's full ``dumps`` writes all ``capacity`` rows (about
-    64 KB each here) however few are filled. The writer's state (cursor, write count) is its own ``dumps``
-    (JSON). The record names the folder and holds the frame count, length, write count, capacity and each
-    file's SHA-256, so that :func:`load_buffer` takes only the dump its checkpoint was written with.
-    """
-    folder = Path(folder)
-    name = f"{DUMP_PREFIX}{frames}-{uuid.uuid4().hex[:8]}"
-    filled = stored(buffer) if len(buffer) else None
-
-    def write(tmp: Path) -> None:
-        if filled is not None:
-            with warnings.catch_warnings():  # TorchRL asks for a last write position that a dump of rows needs not
-                warnings.filterwarnings("ignore", message="last_cursor is None")
-                TensorStorage(filled).dumps(tmp / "storage")
-        buffer.writer.dumps(tmp / "writer")
-
-    path = write_dir_atomic(folder / name, write)
-    return {
-        "dump": name,
-        "frames": int(frames),
-        "length": len(buffer),
-        "write_count": int(buffer.write_count),
-        "capacity": int(buffer.storage.max_size),
-        "files": _digests(path),
-    }
-
-
-def load_buffer(buffer: TensorDictReplayBuffer, folder: str | os.PathLike, record, *, frames: int, keys) -> None:
-    """Fill an empty ``buffer`` from the dump that ``record`` (from :func:`dump_buffer`, kept in a checkpoint at
-    ``frames`` frames) names in ``folder``, its entries checked to be exactly ``keys``.
-
-    Before anything is read, the dump's files must be exactly those of the record, each with its SHA-256;
-    the storage is then read with ``TensorDict.load_memmap(allow_pickle=False)`` (memory-mapped tensors
-    and JSON metadata; nothing is unpickled) and written through the buffer's ``extend``, and the writer's
-    state with its own ``loads`` (JSON).
-
-    Raises:
-        BufferDumpError: the record is malformed or of another frame count, the dump is missing, incomplete,
-            altered or damaged, or it does not fit this buffer (entries, capacity). The buffer is then left
-            as it was only if the error came before the first write; callers start from a fresh one.
-    """
-    folder = Path(folder)
-    if not isinstance(record, dict) or set(record) != set(DUMP_RECORD_KEYS):
-        raise BufferDumpError(f"the checkpoint's replay buffer record is malformed: {record!r:.200}")
-    name = record["dump"]
-    if not (isinstance(name, str) and name.startswith(DUMP_PREFIX) and "/" not in name and "\\" not in name):
-        raise BufferDumpError(f"the checkpoint names no replay buffer dump of ours: {name!r}")
-    if record["frames"] != frames:
-        raise BufferDumpError(
-            f"replay buffer dump {name} was written at {record['frames']} frames, the checkpoint at {frames}"
-        )
-    if len(buffer):
-        raise BufferDumpError(f"a buffer dump loads into an empty buffer; this one holds {len(buffer)} transitions")
-    path = folder / name
-    if not path.is_dir():
-        raise BufferDumpError(f"replay buffer dump {path} does not exist")
-    files = _digests(path)
-    if set(files) != set(record["files"]):
-        missing, extra = sorted(set(record["files"]) - set(files)), sorted(set(files) - set(record["files"]))
-        raise BufferDumpError(f"replay buffer dump {path} is incomplete or altered: missing {missing}, extra {extra}")
-    damaged = sorted(f for f in files if files[f] != record["files"][f])
-    if damaged:
-        raise BufferDumpError(f"replay buffer dump {path} is damaged: {damaged} no longer match their SHA-256")
-    n, capacity = record["length"], buffer.storage.max_size
-    wrapped = record["write_count"] != n
-    if n > capacity or (wrapped and record["capacity"] != capacity):
-        raise BufferDumpError(
-            f"replay buffer dump {path} holds {n} transitions of a buffer of capacity {record['capacity']} "
-            f"({'full' if wrapped else 'not full'}); this buffer's capacity is {capacity}"
-        )
-    if n:
-        try:
-            data = TensorDict.load_memmap(path / "storage", allow_pickle=False)
-        except Exception as err:  # what the reader raises on a file it cannot read varies
-            raise BufferDumpError(f"replay buffer dump {path} cannot be read: {err}") from None
-        found = {k for k in data.keys(True, True)} - {"index"}
-        expected = {k if isinstance(k, str) else tuple(k) for k in keys}
-        if data.batch_size != torch.Size([n]) or found != expected:
-            raise BufferDumpError(
-                f"replay buffer dump {path} holds {sorted(map(str, found))} for {list(data.batch_size)} transitions; "
-                f"this run stores {sorted(map(str, expected))} for {n}"
-            )
-        buffer.extend(data.exclude("index"))
-    buffer.writer.loads(path / "writer")
-    if len(buffer) != n or buffer.write_count != record["write_count"]:
-        raise BufferDumpError(
-            f"replay buffer dump {path} restored {len(buffer)} transitions and write count {buffer.write_count}, "
-            f"its record says {n} and {record['write_count']}"
-        )
-
-
-def remove_dumps(folder: str | os.PathLike, *, keep) -> list[str]:
-    """Delete the buffer dumps in ``folder`` not named in ``keep``, and temporary ones a kill left; returns
-    the names deleted."""
-    keep = set(keep)
-    removed = []
-    for path in Path(folder).glob(f"*{DUMP_PREFIX}*"):
-        temporary = path.name.startswith(f".{DUMP_PREFIX}") and path.name.endswith(".tmp")
-        if path.is_dir() and (temporary or (path.name.startswith(DUMP_PREFIX) and path.name not in keep)):
-            shutil.rmtree(path)
-            removed.append(path.name)
-    return removed
-
-
-def _digests(folder: Path) -> dict[str, str]:
-    """SHA-256 of every file under ``folder``, by path relative to it (``/``-separated); a link is refused."""
-    out = {}
-    for root, dirs, files in os.walk(folder):
-        for name in sorted(dirs + files):
-            entry = Path(root) / name
-            if entry.is_symlink():
-                raise BufferDumpError(f"replay buffer dump {folder} holds a link ({entry}): not one of ours")
-        for name in sorted(files):
-            entry = Path(root) / name
-            with open(entry, "rb") as f:
-                out[entry.relative_to(folder).as_posix()] = hashlib.file_digest(f, "sha256").hexdigest()
-    return out

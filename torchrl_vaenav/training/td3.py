@@ -236,6 +236,25 @@ class TrainResult:
     best_eval: dict | None
     history: dict = field(default_factory=dict)
     interrupted: bool = False
+    # the replay buffer dump left beside latest.pt (None: none kept), and the run folder's largest size (bytes,
+    # measured at each checkpoint of this process while two dumps exist; None: no checkpoint was written)
+    buffer_dump: Path | None = None
+    peak_disk_bytes: int | None = None
+
+    def disk_line(self) -> str:
+        """The run's disk use for its end lines: at the peak, now, and the buffer dump kept (where, how large)."""
+        now = rb.dump_bytes(self.output_dir)
+        peak = "" if self.peak_disk_bytes is None else f"{_size(max(self.peak_disk_bytes, now))} at the peak, "
+        if self.buffer_dump is None:
+            kept = "no replay buffer dump kept (replay_buffer.keep_last_dump=true keeps one to extend the run)"
+        else:
+            why = "to resume" if self.interrupted else "to extend the run"
+            kept = f"replay buffer dump kept {why}: {self.buffer_dump} ({_size(rb.dump_bytes(self.buffer_dump))})"
+        return f"disk: {peak}{_size(now)} left in the run directory; {kept}"
+
+
+def _size(n: int) -> str:
+    return f"{n / 1e9:.1f} GB" if n >= 1e9 else f"{n / 1e6:.0f} MB"
 
 
 def _say_stopping(signal_name: str) -> None:
@@ -395,6 +414,9 @@ class Trainer:
         does not match, warn and go on with an empty buffer (the run refills it, as before dumps existed)."""
         if not self.cfg.replay_buffer.checkpoint:
             return
+        if self.counters.frames >= self.cfg.collector.total_frames:  # finished: nothing to train, nothing to read
+            self._buffer_dump = record.get("dump") if isinstance(record, dict) else None  # kept or not by _finish
+            return
         refill = (
             f"the resumed run refills its replay buffer: TD3 and VAE updates wait until it holds "
             f"{self._start_after()} new transitions"
@@ -411,22 +433,24 @@ class Trainer:
             rb.load_buffer(self.buffer, self.out, record, frames=self.counters.frames, keys=keys_)
         except rb.BufferDumpError as err:
             self.buffer = rb.make_replay_buffer(self.cfg.replay_buffer.capacity)  # nothing half-loaded
-            warnings.warn(f"{err}; {refill}", stacklevel=3)
+            named = self.out / str(record.get("dump") if isinstance(record, dict) else "")
+            gone = not (named.exists() or named.is_symlink())
+            hint = " (a finished run deletes its dump unless replay_buffer.keep_last_dump=true)" if gone else ""
+            warnings.warn(f"{err}; {refill}{hint}", stacklevel=3)
             return
         self.buffer_restored = True
         self._buffer_dump = record["dump"]
         self._last_dump = ((self.counters.frames, self._buffer_version), record)
 
     def _dump_buffer(self) -> dict:
-        """Dump the buffer beside ``latest.pt`` (:func:`~torchrl_vaenav.training.buffer.dump_buffer`), or reuse
-        the last dump when nothing was written into the buffer since (the final save after a scheduled one)."""
+        """Dump the buffer beside ``latest.pt`` (:func:`~torchrl_vaenav.training.buffer_dump.dump_buffer`: written
+        atomically, read back and checked), or reuse the last dump when nothing was written into the buffer since
+        (the final save after a scheduled one) and it is still there."""
         key = (self.counters.frames, self._buffer_version)
-        if (
-            self._last_dump is not None
-            and self._last_dump[0] == key
-            and (self.out / self._last_dump[1]["dump"]).is_dir()
-        ):
-            return self._last_dump[1]
+        if self._last_dump is not None and self._last_dump[0] == key:
+            last = self.out / self._last_dump[1]["dump"]
+            if last.is_dir() and not last.is_symlink():
+                return self._last_dump[1]
         record = rb.dump_buffer(self.buffer, self.out, frames=self.counters.frames)
         self._last_dump = (key, record)
         return record
@@ -436,8 +460,10 @@ class Trainer:
         the same frame count, as at the final save right after a scheduled one: then ``previous.pt`` stays).
 
         ``latest.pt`` is written after a dump of the replay buffer (``replay_buffer.checkpoint``), which it
-        names: the dump is complete before the checkpoint that names it exists, and the dump ``previous.pt``
-        names is deleted only once the new ``latest.pt`` is on disk (any other dump goes then too).
+        names: the dump is complete and checked before the checkpoint that names it exists, and every other dump
+        (the one before, an orphan a kill left) is deleted only once the new ``latest.pt`` is on disk. After a
+        save one dump is left, the one ``latest.pt`` names; ``previous.pt`` keeps its weights and counters, and a
+        resume from it refills the buffer. A kill at any moment leaves ``latest.pt`` with its dump.
 
         Raises:
             FloatingPointError: a weight is not finite (the run diverged): nothing is written, so the last
@@ -455,13 +481,12 @@ class Trainer:
             rotated = path.is_file() and self._latest_frames not in (None, self.counters.frames)
             if rotated:
                 _keep_previous(path, self.out / "previous.pt")
-                self._previous_dump = self._buffer_dump  # the dump previous.pt now names
             save_checkpoint(path, payload, kind=CHECKPOINT_KIND)
             self._latest_frames = self.counters.frames
             self._buffer_dump = None if record is None else record["dump"]
-            if rotated or self._previous_dump is not None or not (self.out / "previous.pt").is_file():
-                # (a previous.pt this process did not write names a dump it does not know: leave the dumps)
-                rb.remove_dumps(self.out, keep={self._buffer_dump, self._previous_dump} - {None})
+            # the run folder's largest size: the new dump and the one before are both on disk now
+            self._peak_disk_bytes = max(getattr(self, "_peak_disk_bytes", 0), rb.dump_bytes(self.out))
+            rb.remove_dumps(self.out, keep={self._buffer_dump} - {None})
             return path
 
     # ------------------------------------------------------------------------------------ updates
@@ -811,8 +836,21 @@ class Trainer:
         if passed:
             obstacle_progress(passed, self.out / "training_obstacles.png", slots=slots)
         self.logger.close()
+        # a finished run keeps its last dump only when asked to (replay_buffer.keep_last_dump); an interrupted
+        # one keeps it for its resume
+        keep = interrupted or self.cfg.replay_buffer.keep_last_dump
+        rb.remove_dumps(self.out, keep={self._buffer_dump} - {None} if keep else set())
+        dump = self.out / self._buffer_dump if keep and self._buffer_dump else None
         return TrainResult(
-            self.out, self.counters, self.timing, self.last_eval, self.best_eval, self.history, interrupted
+            self.out,
+            self.counters,
+            self.timing,
+            self.last_eval,
+            self.best_eval,
+            self.history,
+            interrupted,
+            buffer_dump=dump if dump is not None and dump.is_dir() else None,
+            peak_disk_bytes=getattr(self, "_peak_disk_bytes", None),
         )
 
     def close(self) -> None:
