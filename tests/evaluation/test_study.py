@@ -58,18 +58,6 @@ def fake_run(root, name, model, passed, *, hardware=None, updates=800, batch=128
     return run
 
 
-@pytest.fixture
-def report(monkeypatch):
-    """recipes/report.py as a module (it is a script, not part of the package)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("report_recipe", ROOT / "recipes" / "report.py")
-    module = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "report_recipe", module)  # its dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
-
-
 def run_report(*args) -> None:
     """``recipes/report.py`` with ``args``, which must succeed (without the repository's recipe runs unless
     ``args`` names ``--recipes``)."""
@@ -160,44 +148,36 @@ def test_report_recipe_end_to_end(tmp_path):
     fake_run(runs, "mobilenet_paper_budget__0", "mobilenet", [9, 9, 9, 9], updates=7039, batch=32)
     # (killed before its last process recorded its training time)
     fake_run(runs, "mobilenet_equal_time__0", "mobilenet", [0, 0, 0, 1], updates=342, batch=32, seconds=0.0)
-    # a recipe of scripts/confirm.sh gets its whole-corridor bars, each met or missed by how much
+    # a run of a curated recipe made before runs recorded their plan (stm_paper: frozen) gets its recipe's bars,
+    # each met or missed by how much
     fake_run(runs, "stm_paper__0", "stm", [9, 9, 9, 0])
-    # a recipe trained with randomisation and flown on a held-out random corridor is held to that bar too
+    # a retired recipe (trained with randomisation, flown on a held-out random corridor): figures, no bars
     shuffled = fake_run(runs, "stm_shuffled__0", "stm", [9, 9, 0, 0])
     (shuffled / "eval" / "random-1001.records.json").write_text(records_to_json({"stm": records([9, 3, 3, 3])}))
     # another model under a recipe: the paper's ordering, per recipe
     fake_run(runs, "continuous_paper__0", "continuous", [9, 9, 9, 9])
-    # a recipe trained on random corridors alone is held to the best recipe's bars, the held-out one included (one
-    # flight ends at O4: R_4 = 3 of 4)
-    randomvae = fake_run(runs, "stm_randomvae__0", "stm", [2, 2, 2, 2])
-    (randomvae / "eval" / "random-1001.records.json").write_text(records_to_json({"stm": records([9, 9, 9, 3])}))
     run_report("--collect", runs, "--study", study, "--out", out, "--img", img, "-d0")
     text = out.read_text()
     assert (
-        "- Ordering under the paper recipe, Eq. 2 IQM on the train corridor: continuous (100.0%, 36.0 m, 1 seed(s)) > "
-        "stm (97.2%, 27.0 m, 1 seed(s)); the paper's order stm > continuous does not hold (the bar asks for 3 seeds "
-        "each)." in text
+        "- Ordering under the paper recipe, by Eq. 2 IQM on the train corridor: continuous (finish 100.0%, Eq. 2 "
+        "100.0%, distance 36.0 m, 1 seed(s)) > stm (finish 75.0%, Eq. 2 97.2%, distance 27.0 m, 1 seed(s)); the "
+        "paper's order stm > continuous does not hold (the bar asks for 3 seeds each)." in text
     )
-    randomvae = next(line for line in text.splitlines() if line.startswith("- stm_randomvae (bars of the project's"))
-    assert "1 seed(s); the bars ask for 3: train corridor Eq. 2 IQM 22.2% (bar 95.0%: missed by 72.8 " in randomvae
-    assert (
-        "held-out random corridors Eq. 2 IQM 97.2% over 1 seed(s), the bar asks for 3 (bar 80%, trained with "
-        "randomisation: met), distance IQM 30.0 m." in randomvae
-    )
-    assert "Ordering by Eq. 2 IQM on the train corridor: mobilenet_paper_budget (100.0%) > stm" in text
+    assert not [line for line in text.splitlines() if line.startswith("- stm_shuffled")], "a retired recipe: no bars"
+    assert "Ordering by Eq. 2 IQM on the train corridor: mobilenet_paper_budget (100.0%, finish 100.0%) > stm" in text
     assert "the paper's order stm > single > mobilenet_paper_budget does not hold" in text
     assert "| mobilenet_equal_time__0 | mobilenet | 1000 | 342 x 32 | not recorded | not counted |" in text
     assert "| mobilenet_equal_time | 1 | 1000 | 342 x 32 | 100 | not recorded |" in text
     assert "| mobilenet__0 | mobilenet | 1000 | 150 x 32 | 1.0 min |" in text
     assert "- MobileNetV2 at the default stm run's compute (mobilenet_equal_time, 342 TD3 updates at batch 32)" in text
-    paper = next(line for line in text.splitlines() if line.startswith("- stm_paper (bars of the paper protocol)"))
-    assert "1 seed(s); the bars ask for 3: train corridor Eq. 2 IQM 97.2% (bar 86.4%: met)" in paper
-    assert "distance IQM 27.0 m (bar 22.6 m: met); O9 passed in 3 of 4 test flights (bar: some: met)" in paper
-    assert "rearranged corridor Eq. 2 IQM 97.2% (bar more than 70%: met)" in paper and "held-out" not in paper
-    shuffled = next(line for line in text.splitlines() if line.startswith("- stm_shuffled (bars of the project's"))
-    # Eq. 2 over the flights that reached each obstacle: 4 of 4 at O1-O3, then the one flight that went on
-    assert "held-out random corridors Eq. 2 IQM 91.7% over 1 seed(s), the bar asks for 3 (bar 80%, trained " in shuffled
-    assert "with randomisation: met), distance IQM 18.0 m" in shuffled
+    paper = next(line for line in text.splitlines() if line.startswith("- frozen (runs `stm_paper`)"))
+    assert (
+        "latest.pt, IQM over seeds 0; the bars ask for 3: train corridor finish 75.0% (bar 80.0%: missed by 5.0"
+        in paper
+    )
+    assert "Eq. 2 97.2% (bar 86.4%: met), distance 27.0 m (bar 22.6 m: met)" in paper
+    assert "rearranged corridor finish 75.0%, Eq. 2 97.2% (bar 70.0%: met)" in paper and "held-out" not in paper
+    assert paper.endswith("Bars met: 3 of 4.")
     missing = subprocess.run(
         [sys.executable, "recipes/report.py", "--study", tmp_path / "nothing"], cwd=ROOT, capture_output=True, text=True
     )
@@ -266,54 +246,47 @@ def test_report_recipe_skips_damaged_runs(tmp_path):
     assert "| stm | 1 | 22.0 |" in out.read_text()  # the report is made from the one intact run
 
 
-def test_bar_verdicts_say_by_how_much_a_bar_is_missed(report):
-    assert report._verdict(0.90, 0.95) == "missed by 5.0 points" and report._verdict(0.95, 0.95) == "met"
-    assert report._verdict(28.2, 32.0, unit="m") == "missed by 3.8 m"
-    assert (
-        report._verdict(0.70, 0.70, strictly=True).startswith("missed")
-        and report._verdict(0.71, 0.70, strictly=True) == "met"
-    )
-
-
 def test_report_gives_the_bars_over_the_first_three_seeds_beside_all_seeds(tmp_path):
     """With more seeds than the bars ask for, the IQM over every seed trims a collapsed one; the report keeps the
     bars' own count (the first three seeds) on a line of its own."""
     runs = tmp_path / "runs"
     for seed, passed in enumerate(([9] * 4, [3] * 4, [9] * 4, [9] * 4)):
-        fake_run(runs, f"stm_papernear__{seed}", "stm", passed)
+        fake_run(runs, f"stm_paper__{seed}", "stm", passed)
     out = tmp_path / "results.md"
     run_report("--collect", runs, "--study", tmp_path / "study", "--out", out, "--img", tmp_path / "img", "-d0")
-    lines = [line for line in out.read_text().splitlines() if line.startswith("- stm_papernear")]
-    assert len(lines) == 2, lines
-    every, first = lines
+    text = out.read_text().splitlines()
+    i = next(i for i, line in enumerate(text) if line.startswith("- frozen (runs `stm_paper`)"))
+    first, every = text[i], text[i + 1]
+    # seeds 0-2: three seeds, nothing trimmed: (36 + 12 + 36) / 3 = 28.0 m; two of three finish every flight
+    assert first.startswith(
+        "- frozen (runs `stm_paper`), latest.pt, IQM over seeds 0, 1, 2: train corridor finish 66.7%"
+    )
+    assert "distance 28.0 m (bar 22.6 m: met)" in first
     # four seeds: the 25% trimmed mean drops seed 1 (12.0 m) and one 36.0 m seed
-    assert every.startswith("- stm_papernear (bars of the paper protocol), 4 seed(s): train corridor Eq. 2 IQM 100.0%")
-    assert "distance IQM 36.0 m (bar 22.6 m: met)" in every
-    # seeds 0-2: three seeds, nothing trimmed: (36 + 12 + 36) / 3 = 28.0 m
-    assert first.startswith("- stm_papernear, seeds 0, 1, 2 of 4 (the bars' 3) (bars of the paper protocol), 3 seed(s)")
-    assert "distance IQM 28.0 m (bar 22.6 m: met)" in first and "O9 passed in 8 of 12 test flights" in first
+    assert every.startswith("    - over all 4 seeds: train corridor finish 100.0%, Eq. 2 100.0%, distance 36.0 m")
 
 
 def test_a_selection_recipe_is_held_to_its_bars_with_best_pt(tmp_path):
-    """stm_papernearsel's product is the checkpoint its periodic evaluation chose: its bars read eval_best/, the
-    flights of best.pt, where the other recipes' bars read latest.pt's eval/."""
+    """papernearmir's plan names best.pt, the checkpoint its periodic evaluation chose: its bars read eval_best/, the
+    flights of best.pt, where frozen's bars read latest.pt's eval/."""
     runs = tmp_path / "runs"
     for seed in range(3):
-        run = fake_run(runs, f"stm_papernearsel__{seed}", "stm", [3] * 4)  # latest.pt: stopped at O3
+        run = fake_run(runs, f"stm_papernearmir__{seed}", "stm", [3] * 4)  # latest.pt: stopped at O3
         (run / "eval_best").mkdir()
         for stem, layout in (("train", TRAIN), ("rearranged", REARRANGED)):
             flights = records_to_json({"stm": records([9] * 4, layout)})  # best.pt: every flight finishes
             (run / "eval_best" / f"{stem}.records.json").write_text(flights)
     out = tmp_path / "results.md"
     run_report("--collect", runs, "--study", tmp_path / "study", "--out", out, "--img", tmp_path / "img", "-d0")
-    (line,) = [line for line in out.read_text().splitlines() if line.startswith("- stm_papernearsel")]
-    assert line.startswith("- stm_papernearsel (bars of the paper protocol, held with best.pt), 3 seed(s): ")
-    assert "train corridor Eq. 2 IQM 100.0% (bar 86.4%: met), distance IQM 36.0 m" in line
-    assert "O9 passed in 12 of 12 test flights" in line and "rearranged corridor Eq. 2 IQM 100.0%" in line
+    (line,) = [line for line in out.read_text().splitlines() if line.startswith("- papernearmir (runs")]
+    assert line.startswith("- papernearmir (runs `stm_papernearmir`), best.pt, IQM over seeds 0, 1, 2: ")
+    assert "train corridor finish 100.0% (bar 80.0%: met), Eq. 2 100.0% (bar 86.4%: met), distance 36.0 m" in line
+    assert "rearranged corridor finish 100.0%, Eq. 2 100.0% (bar 70.0%: met)" in line
+    assert line.endswith("Bars met: 4 of 4.")
 
 
 def test_the_study_page_adds_the_recipe_runs_bars(tmp_path):
-    """docs/results.md (TrainConfig's defaults) carries the whole-corridor bars of scripts/confirm.sh's runs,
+    """docs/results.md (TrainConfig's defaults) carries the bars of the curated recipes' runs,
     read from their own folder; the recipes' page itself does not repeat them, and a wrong folder is refused."""
     runs, recipes = tmp_path / "runs", tmp_path / "recipes"
     fake_run(runs, "stm__0", "stm", [9, 9, 3, 1])
@@ -322,15 +295,18 @@ def test_the_study_page_adds_the_recipe_runs_bars(tmp_path):
     study, out, img = tmp_path / "study", tmp_path / "results.md", tmp_path / "img"
     run_report("--collect", runs, "--study", study, "--out", out, "--img", img, "-d0", "--recipes", recipes)
     text = out.read_text()
-    assert "## The whole-corridor recipes" in text and "## The whole-corridor bars" not in text
-    (line,) = [line for line in text.splitlines() if line.startswith("- stm_paper ")]
-    assert line.startswith("- stm_paper (bars of the paper protocol), 3 seed(s): train corridor Eq. 2 IQM 97.2%")
+    assert "## The whole-corridor recipes" in text and "## The recipes' bars" not in text
+    (line,) = [line for line in text.splitlines() if line.startswith("- frozen ")]
+    assert line.startswith(
+        "- frozen (runs `stm_paper`), latest.pt, IQM over seeds 0, 1, 2: train corridor finish 75.0%"
+    )
     assert text.index("## The bars") < text.index("## The whole-corridor recipes") < text.index("## Train corridor")
     # the recipes' own page: its bars once, under its own heading
     page = tmp_path / "confirm.md"
     run_report("--study", recipes, "--out", page, "--img", img, "-d0", "--recipes", recipes)
     page_text = page.read_text()
-    assert "## The whole-corridor recipes" not in page_text and page_text.count("- stm_paper (bars") == 1
+    assert "## The whole-corridor recipes" not in page_text and page_text.count("- frozen (runs") == 1
+    assert "## Retired recipes" not in page_text, "every recipe of this page is curated"
     wrong = subprocess.run(
         [sys.executable, "recipes/report.py", "--study", study, "--out", out, "--recipes", tmp_path / "nothing"],
         cwd=ROOT,
@@ -340,48 +316,26 @@ def test_the_study_page_adds_the_recipe_runs_bars(tmp_path):
     assert wrong.returncode == 2 and "--recipes: " in wrong.stderr and "is not a folder" in wrong.stderr
 
 
-def test_the_paper_protocol_and_best_recipes_side_by_side(tmp_path):
-    """The report sets the two headline recipes beside the paper's figures, with what each changes from the
-    paper's method as its config.json records it, bookkeeping left out and an unknown option named as such."""
+def test_the_curated_recipes_side_by_side(tmp_path):
+    """The report sets the curated recipes beside the paper's figures, each with the checkpoint its plan names, the
+    finish share beside Eq. 2 and distance, and its departures as its plan states them."""
     runs = tmp_path / "runs"
     paper = fake_run(runs, "stm_papernearmir__0", "stm", [3] * 4)  # latest.pt: stopped at O3
     (paper / "eval_best").mkdir()
     for stem, layout in (("train", TRAIN), ("rearranged", REARRANGED)):
         (paper / "eval_best" / f"{stem}.records.json").write_text(records_to_json({"stm": records([9] * 4, layout)}))
-    config = json.loads((paper / "config.json").read_text())
-    config["optim"] = {"mirror": 0.5, "compile": True, "retired_option": 1}
-    config["logger"] = {"backend": "csv"}
-    (paper / "config.json").write_text(json.dumps(config))
-    best = fake_run(runs, "stm_allnear__0", "stm", [9, 9, 9, 3])
-    (best / "eval" / "random-1001.records.json").write_text(records_to_json({"stm": records([9, 9, 3, 3])}))
-    config = json.loads((best / "config.json").read_text())
-    config["env"] = {"layout": "random", "start_spread": 0.5}
-    (best / "config.json").write_text(json.dumps(config))
+    best = fake_run(runs, "stm_allnearmir__0", "stm", [0] * 4)  # latest.pt: never passes O1
+    (best / "eval_best").mkdir()
+    for stem, layout, passed in (("train", TRAIN, [9, 9, 9, 3]), ("random-1001", TRAIN, [9, 9, 3, 3])):
+        (best / "eval_best" / f"{stem}.records.json").write_text(records_to_json({"stm": records(passed, layout)}))
     out = tmp_path / "confirm.md"
     run_report("--collect", runs, "--study", tmp_path / "study", "--out", out, "--img", tmp_path / "img", "-d0")
     text = out.read_text()
-    section = text[text.index("## The two recipes side by side") :]
-    header = "| | the paper (stm) | paper protocol: `stm_papernearmir` | project's best recipe: `stm_allnear` |"
-    assert header in section
-    # the paper protocol's recipe is read with best.pt (every flight finishes), the best recipe with latest.pt
-    assert "| checkpoint | - | best.pt | latest.pt |" in section
-    assert "| train corridor: flights that pass O9 | - | 4 of 4 | 3 of 4 |" in section
+    section = text[text.index("## The recipes side by side") :]
+    assert "| | the paper (stm) | papernearmir | allnearmir |" in section
+    assert "| checkpoint | - | best.pt | best.pt |" in section
+    assert "| train corridor: finish IQM | - | 100.0% [100.0, 100.0] | 75.0% [75.0, 75.0] |" in section
     assert "| train corridor: distance IQM | 22.6 m | 36.0 m | 30.0 m |" in section
     assert "| held-out random corridors: distance IQM | - | not flown | 24.0 m |" in section
-    assert "    - `optim.mirror=0.5`: a share of each TD3 batch is the mirror image" in section
-    assert "    - `optim.retired_option=1`: not an option of this checkout's TrainConfig" in section
-    assert '    - `env.layout="random"`: training corridors other than' in section
-    assert "    - `env.start_spread=0.5`: a share of the training flights" in section
-    assert "optim.compile" not in section and "logger" not in section and "model.name" not in section
-
-
-def test_every_confirm_recipe_has_its_bars_and_the_headline_recipes_exist(report):
-    """Each recipe scripts/confirm.sh accepts is held to bars in the report (stm_<recipe> in RECIPE_BARS), and the
-    two recipes the report sets side by side are among them."""
-    script = (ROOT / "scripts" / "confirm.sh").read_text()
-    (listed,) = re.findall(r'^recipes="([a-z|]+)"$', script, flags=re.MULTILINE)
-    recipes = listed.split("|")
-    assert {"paper", "papernearmir", "allnear", "allnearmir"} <= set(recipes)
-    missing = [r for r in recipes if f"stm_{r}" not in report.RECIPE_BARS]
-    assert not missing, f"scripts/confirm.sh recipes without bars in recipes/report.py: {missing}"
-    assert {group for _, group in report.HEADLINE_RECIPES} <= {f"stm_{r}" for r in recipes}
+    assert "| rearranged corridor: Eq. 2 IQM | about 70% | 100.0% [100.0, 100.0] | not flown |" in section
+    assert "- papernearmir: finish as a truncation, frozen VAE of the depth within 4 m, 3-step targets" in section

@@ -13,7 +13,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
+
 from torchrl_vaenav.evaluation.records import FlightRecord
+
+# a summary's shares and distances: averaged over corridors (each corridor counts once); its counts: summed
+CORRIDOR_MEANS = ("success_rate", "average_distance_m", "average_avoidance_rate")
+CORRIDOR_SUMS = ("flights", "side_collisions")
 
 
 def _check(records: Sequence[FlightRecord]) -> None:
@@ -68,3 +74,18 @@ def summarise(records: Sequence[FlightRecord], n_obstacles: int) -> dict:
         "times_avoided": times_avoided(records, n_obstacles),
         "avoidance_rates": avoidance_rates(records, n_obstacles),
     }
+
+
+def mean_over_corridors(summaries: Sequence[dict]) -> dict:
+    """The :func:`summarise` results of several corridors as one: the finish share, the distance (m) and Equation 2
+    averaged over the corridors (each counts once, whatever its flights), the flights and side collisions summed.
+    The periodic evaluation over ``eval.layouts`` and the report's held-out random corridors both use it.
+
+    Raises:
+        ValueError: no summaries.
+    """
+    if not summaries:
+        raise ValueError("no corridor summaries: at least one corridor is needed")
+    out = {k: float(np.mean([s[k] for s in summaries])) for k in CORRIDOR_MEANS}
+    out.update({k: sum(s[k] for s in summaries) for k in CORRIDOR_SUMS})
+    return out

@@ -10,6 +10,7 @@ by Agarwal et al. (2021) for few-seed RL results. One seed gives a point and no 
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -100,12 +101,19 @@ class SeedAggregate:
 
 
 def seed_aggregate(values: Sequence[float], *, reps: int = 5000, seed: int = 0) -> SeedAggregate:
-    """IQM and mean over seeds with rliable's stratified bootstrap 95% intervals."""
-    values = np.asarray(list(values), dtype=float)
-    if values.size == 0:
+    """IQM and mean over seeds with rliable's stratified bootstrap 95% intervals (the same values give the same
+    aggregate, computed once: a report asks for each several times)."""
+    values = tuple(float(v) for v in values)
+    if not values:
         raise ValueError("no seeds: at least one value is needed")
-    if not np.all(np.isfinite(values)):
-        raise ValueError(f"seed values must be finite, got {values.tolist()}")
+    if not all(np.isfinite(values)):
+        raise ValueError(f"seed values must be finite, got {list(values)}")
+    return _seed_aggregate(values, reps, seed)
+
+
+@functools.lru_cache(maxsize=4096)
+def _seed_aggregate(values: tuple[float, ...], reps: int, seed: int) -> SeedAggregate:
+    values = np.asarray(values, dtype=float)
     iqm = _bootstrap(values, lambda x: float(rly_metrics.aggregate_iqm(x)), reps, seed)
     mean = _bootstrap(values, lambda x: float(rly_metrics.aggregate_mean(x)), reps, seed)
     return SeedAggregate(int(values.size), tuple(values.tolist()), iqm, mean)

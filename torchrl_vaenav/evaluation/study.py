@@ -22,7 +22,7 @@ import numpy as np
 from torchrl_vaenav import hardware
 from torchrl_vaenav.checkpoint import atomic_write, write_text_atomic
 from torchrl_vaenav.evaluation.figures import depth_avoidance_figure
-from torchrl_vaenav.evaluation.metrics import summarise
+from torchrl_vaenav.evaluation.metrics import mean_over_corridors, success_rate, summarise
 from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json
 from torchrl_vaenav.evaluation.stats import flight_intervals, seed_aggregate
 
@@ -243,14 +243,14 @@ def layout_family(stem: str) -> str:
 
 
 def run_summary(run: StudyRun, family: str) -> dict | None:
-    """A run's metrics on a layout family (averaged over the corridors of ``random``), or ``None``."""
+    """A run's metrics on a layout family, or ``None``: over the corridors of ``random``, their
+    :func:`~torchrl_vaenav.evaluation.metrics.mean_over_corridors` (shares and distance averaged, flights and side
+    collisions summed)."""
     stems = [s for s in run.evals if layout_family(s) == family]
     if not stems:
         return None
     parts = [summarise(run.evals[s], N_OBSTACLES) for s in stems]
-    keys = ("average_distance_m", "average_avoidance_rate", "side_collisions", "success_rate")
-    out = {k: float(np.mean([p[k] for p in parts])) for k in keys}
-    out["flights"] = sum(p["flights"] for p in parts)
+    out = mean_over_corridors(parts)
     out["corridors"] = len(stems)
     if len(stems) == 1:
         out["times_avoided"] = parts[0]["times_avoided"]
@@ -275,11 +275,13 @@ def _flight_ci(run: StudyRun, family: str) -> dict | None:
 
 
 def summary_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
-    """Average distance and Equation 2 per group: each seed, IQM and mean with 95% intervals over seeds."""
+    """Average distance, Equation 2 and the finish share (flights that pass every obstacle) per group: each seed,
+    IQM (and for distance and Eq. 2 the mean) with 95% intervals over seeds."""
     lines = [
         "| model | seeds | distance per seed (m) | distance IQM [95% CI] | distance mean [95% CI] "
-        "| Eq. 2 per seed | Eq. 2 IQM [95% CI] | Eq. 2 mean [95% CI] | side collisions / 100 flights | paper |",
-        "|---" * 10 + "|",
+        "| Eq. 2 per seed | Eq. 2 IQM [95% CI] | Eq. 2 mean [95% CI] | finish per seed | finish IQM [95% CI] "
+        "| side collisions / 100 flights | paper |",
+        "|---" * 12 + "|",
     ]
     for group, runs in groups.items():
         rows = [(r, s) for r in runs if (s := run_summary(r, family)) is not None]
@@ -287,8 +289,9 @@ def summary_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
             continue
         dist = seed_aggregate([s["average_distance_m"] for _, s in rows])
         rate = seed_aggregate([s["average_avoidance_rate"] for _, s in rows])
+        finish = seed_aggregate([s["success_rate"] for _, s in rows])
         ci = _flight_ci(rows[0][0], family) if len(rows) == 1 else None
-        side = np.mean([100 * s["side_collisions"] / (s["flights"] / s["corridors"]) for _, s in rows])
+        side = np.mean([100 * s["side_collisions"] / s["flights"] for _, s in rows])
         paper = "-"
         if family == "train" and group in PAPER_TRAIN:
             paper = f"{PAPER_TRAIN[group][0]} m / {100 * PAPER_TRAIN[group][1]:.1f}%"
@@ -297,11 +300,13 @@ def summary_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
         seeds = "-" if group == REFERENCE else str(len(rows))
         dist_iqm = _fmt_interval(dist, flights=ci and ci["average_distance_m"])
         rate_iqm = _fmt_interval(rate, 100, unit="%", flights=ci and ci["average_avoidance_rate"])
+        finish_iqm = _fmt_interval(finish, 100, unit="%", flights=ci and ci["success_rate"])
         lines.append(
             f"| {group} | {seeds} | {', '.join(f'{v:.1f}' for v in dist.values)} | {dist_iqm} "
             f"| {dist.mean.format() if dist.seeds > 1 else '-'} "
             f"| {', '.join(f'{100 * v:.1f}%' for v in rate.values)} | {rate_iqm} "
-            f"| {rate.mean.format(100, unit='%') if rate.seeds > 1 else '-'} | {side:.0f} | {paper} |"
+            f"| {rate.mean.format(100, unit='%') if rate.seeds > 1 else '-'} "
+            f"| {', '.join(f'{100 * v:.1f}%' for v in finish.values)} | {finish_iqm} | {side:.0f} | {paper} |"
         )
     return lines
 
@@ -341,8 +346,8 @@ def budget_table(groups: dict[str, list[StudyRun]], family: str = "train") -> li
     wall clock) beside what it reached on ``family``, so models are compared at equal updates or equal time."""
     lines = [
         "| model | seeds | env frames | TD3 updates x batch | VAE updates | training time per run (min, median) "
-        "| hardware | distance IQM (m) | Eq. 2 IQM |",
-        "|---" * 9 + "|",
+        "| hardware | distance IQM (m) | Eq. 2 IQM | finish IQM |",
+        "|---" * 10 + "|",
     ]
     for group, runs in groups.items():
         rows = [(r, s) for r in runs if (s := run_summary(r, family)) is not None and r.group != REFERENCE]
@@ -352,51 +357,58 @@ def budget_table(groups: dict[str, list[StudyRun]], family: str = "train") -> li
         cell = {key: _distinct(budgets, key) for key in ("frames", "td3_updates", "batch_size", "vae_updates")}
         dist = seed_aggregate([s["average_distance_m"] for _, s in rows])
         rate = seed_aggregate([s["average_avoidance_rate"] for _, s in rows])
+        finish = seed_aggregate([s["success_rate"] for _, s in rows])
         recorded = [b["minutes"] for b in budgets if b["minutes"] is not None]
         minutes = float(np.median(recorded)) if recorded else None
         machines = "; ".join(sorted({r.hardware for r, _ in rows}))
         lines.append(
             f"| {group} | {len(rows)} | {cell['frames']} | {cell['td3_updates']} x {cell['batch_size']} "
             f"| {cell['vae_updates']} "
-            f"| {minutes_label(minutes)} | {machines} | {dist.iqm.point:.1f} | {100 * rate.iqm.point:.1f}% |"
+            f"| {minutes_label(minutes)} | {machines} | {dist.iqm.point:.1f} | {100 * rate.iqm.point:.1f}% "
+            f"| {100 * finish.iqm.point:.1f}% |"
         )
     return lines
 
 
 def side_table(groups: dict[str, list[StudyRun]], families: Sequence[str]) -> list[str]:
-    """Table 10: side collisions and all collisions per 100 flights, per model and layout family."""
-    lines = ["| model | " + " | ".join(f"{f}: side / all collisions" for f in families) + " |"]
+    """Table 10: side collisions and all collisions per 100 flights, per model and layout family, beside the
+    flights of 100 that finish (pass every obstacle), all means over seeds and corridors."""
+    lines = ["| model | " + " | ".join(f"{f}: side / all collisions / finishes" for f in families) + " |"]
     lines.append("|---" * (len(families) + 1) + "|")
     for group, runs in groups.items():
         cells = []
         for family in families:
-            side, hits = [], []
+            side, hits, finish = [], [], []
             for run in runs:
                 for stem, records in run.evals.items():
                     if layout_family(stem) == family:
                         side.append(100 * sum(r.side_collision for r in records) / len(records))
                         hits.append(100 * sum(r.collided_obstacle != -1 for r in records) / len(records))
-            cells.append(f"{np.mean(side):.0f} / {np.mean(hits):.0f}" if side else "-")
+                        finish.append(100 * success_rate(records))
+            cells.append(f"{np.mean(side):.0f} / {np.mean(hits):.0f} / {np.mean(finish):.0f}" if side else "-")
         lines.append(f"| {group} | " + " | ".join(cells) + " |")
     return lines
 
 
 def obstacle_table(groups: dict[str, list[StudyRun]], family: str) -> list[str]:
-    """Tables 5-9: per obstacle in flight order, times avoided and avoidance rate, averaged over seeds."""
+    """Tables 5-9: per obstacle in flight order, times avoided and avoidance rate, averaged over seeds; the last
+    obstacle's times avoided are the flights that finish, shown once, beside Eq. 2 and the distance."""
     orders, cells = set(), {}
     for group, runs in groups.items():
         rows = [s for r in runs if (s := run_summary(r, family)) is not None and "order" in s]
         if rows:
             orders.update(s["order"] for s in rows)
             t = np.mean([s["times_avoided"] for s in rows], axis=0)
-            cells[group] = (t, np.mean([s["avoidance_rates"] for s in rows], axis=0))
+            means = [np.mean([s[k] for s in rows]) for k in ("average_avoidance_rate", "average_distance_m")]
+            cells[group] = (t, np.mean([s["avoidance_rates"] for s in rows], axis=0), *means)
     if len(orders) != 1:
         return []
     order = orders.pop()
-    lines = ["| model | " + " | ".join(f"O{i}" for i in order) + " |", "|---" * (len(order) + 1) + "|"]
-    for group, (t, r) in cells.items():
+    heads = [*(f"O{i}" for i in order[:-1]), f"O{order[-1]}: finishes"]
+    lines = ["| model | " + " | ".join(heads) + " | Eq. 2 | distance (m) |", "|---" * (len(order) + 3) + "|"]
+    for group, (t, r, eq2, dist) in cells.items():
         cell = [f"{a:.0f} ({100 * b:.0f}%)" for a, b in zip(t, r, strict=True)]
-        lines.append(f"| {group} | " + " | ".join(cell) + " |")
+        lines.append(f"| {group} | " + " | ".join(cell) + f" | {100 * eq2:.1f}% | {dist:.1f} |")
     return lines
 
 

@@ -580,13 +580,13 @@ class Trainer:
     def _periodic_eval(self, flights: int) -> dict:
         """The periodic evaluation: the configured layout, or with ``eval.layouts`` each of those corridors
         (``flights`` flights each), summarised by the mean over them (counts summed) and kept per layout."""
+        from torchrl_vaenav.evaluation.metrics import mean_over_corridors  # the report's mean over corridors too
+
         layouts = self.cfg.eval.layouts
         if layouts is None:
             return self.evaluate(flights)
         by_layout = {name: self.evaluate(flights, layout=name) for name in layouts}
-        summary = {k: float(np.mean([s[k] for s in by_layout.values()])) for k in PERIODIC_MEANS}
-        for k in ("flights", "side_collisions"):
-            summary[k] = sum(s[k] for s in by_layout.values())
+        summary = mean_over_corridors(list(by_layout.values()))
         summary["layouts"] = by_layout
         return summary
 

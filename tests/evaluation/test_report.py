@@ -1,0 +1,134 @@
+"""The report's bars as data (torchrl_vaenav.evaluation.report_bars) and the mean over corridors it shares with the
+periodic evaluation."""
+
+import json
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+from test_study import REARRANGED, TRAIN, fake_run, records
+
+from torchrl_vaenav.config import PlanConfig
+from torchrl_vaenav.evaluation import report_bars as rb
+from torchrl_vaenav.evaluation.metrics import mean_over_corridors, summarise
+from torchrl_vaenav.evaluation.records import records_to_json
+from torchrl_vaenav.evaluation.study import collect_run, groups_of, load_study, run_summary, summary_table
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_mean_over_corridors_averages_shares_and_sums_counts():
+    a = summarise(records([9, 9, 0, 0]), 9)  # half finish, 2 side collisions (p=9 is odd)
+    b = summarise(records([9, 1]), 9)  # half finish, 2 side collisions
+    m = mean_over_corridors([a, b])
+    assert m["success_rate"] == pytest.approx(0.5) and m["flights"] == 6 and m["side_collisions"] == 4
+    assert m["average_distance_m"] == pytest.approx((18.0 + 20.0) / 2)
+    with pytest.raises(ValueError, match="at least one corridor"):
+        mean_over_corridors([])
+
+
+def test_the_report_and_the_periodic_evaluation_count_side_collisions_alike(tmp_path):
+    """study.run_summary over random-<N> corridors is mean_over_corridors of them: side collisions summed with the
+    flights (it averaged them while the periodic evaluation summed them)."""
+    run = fake_run(tmp_path / "runs", "stm__0", "stm", [9, 9, 3, 1])
+    for seed, passed in ((1001, [9, 9, 3, 1]), (1002, [1, 1, 1, 0])):
+        (run / "eval" / f"random-{seed}.records.json").write_text(records_to_json({"stm": records(passed)}))
+    collect_run(run, tmp_path / "study" / "stm__0")
+    (loaded,) = load_study(tmp_path / "study")
+    parts = [summarise(loaded.evals[s], 9) for s in ("random-1001", "random-1002")]
+    pooled = run_summary(loaded, "random")
+    assert pooled["side_collisions"] == sum(p["side_collisions"] for p in parts) == 7
+    assert {k: pooled[k] for k in mean_over_corridors(parts)} == mean_over_corridors(parts)
+
+
+def test_a_recipe_plan_inherits_its_parents_plan():
+    frozen, mir = rb.recipe_plan("frozen"), rb.recipe_plan("papernearmir")
+    assert frozen.checkpoint == "latest" and "train.finish >= 0.8" in frozen.bars
+    assert mir.recipe == "papernearmir" and mir.checkpoint == "best" and mir.bars == frozen.bars
+    assert rb.recipe_plan("paper") == PlanConfig(
+        **OmegaConf.to_container(OmegaConf.load(rb.recipe_folder() / "paper.yaml").plan)
+    )
+    with pytest.raises(FileNotFoundError, match="the recipes: .*'spread'"):
+        rb.recipe_plan("nosuch")
+
+
+def test_every_legacy_group_names_a_curated_recipe():
+    assert set(rb.LEGACY_RECIPES.values()) <= {p.stem for p in rb.recipe_folder().glob("*.yaml")}
+
+
+def test_hydra_leaves_out_of_run_names_only_keys_the_report_calls_bookkeeping():
+    """recipes/config/train.yaml's exclude_keys (keys that leave the run's folder name) are the run-name keys and
+    keys that change no training: each of the latter must be one the report does not list as a departure."""
+    keys = OmegaConf.load(ROOT / "recipes" / "config" / "train.yaml").hydra.job.config.override_dirname.exclude_keys
+    name_keys = {"seed", "model", "recipe"}  # runs/<recipe>__<model>__<seed>: in the name
+    assert [k for k in keys if k not in name_keys and not rb._not_learning(k)] == []
+
+
+def _plan_run(root, name, passed, *, plan):
+    run = fake_run(root, name, "stm", passed)
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "plan": plan}))
+    return run
+
+
+def test_a_run_is_held_to_the_bars_its_config_records(tmp_path):
+    plan = {
+        "recipe": "mine",
+        "checkpoint": "best",
+        "bars": ["train.finish >= 0.75", "train.eq2 >= 0.9", "rearranged.distance >= 30"],
+        "seeds": 2,
+        "departures": ["a lever"],
+    }
+    for seed, passed in enumerate(([9, 9, 9, 0], [9, 9, 0, 0], [9, 9, 9, 9])):
+        run = _plan_run(tmp_path / "runs", f"mine__{seed}", [0] * 4, plan=plan)  # latest.pt never finishes
+        (run / "eval_best").mkdir()
+        for stem, layout in (("train", TRAIN), ("rearranged", REARRANGED)):
+            (run / "eval_best" / f"{stem}.records.json").write_text(records_to_json({"stm": records(passed, layout)}))
+        collect_run(run, tmp_path / "study" / run.name)
+    groups = groups_of(load_study(tmp_path / "study"))
+    plans = rb.group_plans(groups)
+    assert plans["mine"].checkpoint == "best" and plans["mine"].seeds == 2
+    line, every = rb.recipe_lines("mine", groups["mine"], plans["mine"])
+    # seeds 0 and 1 (the plan's 2): finish 75% and 50%, IQM of two = their mean 62.5%
+    assert line.startswith("- mine, best.pt, IQM over seeds 0, 1: train corridor finish 62.5% (bar 75.0%: missed by")
+    assert (
+        "rearranged corridor finish 62.5%, Eq. 2 " in line and "distance 22.5 m (bar 30.0 m: missed by 7.5 m)" in line
+    )
+    assert line.endswith("Bars met: 1 of 3.") and every.startswith("    - over all 3 seeds: train corridor finish")
+    assert rb.side_by_side(groups, plans)[4] == "- mine: a lever."
+
+
+def test_a_legacy_run_is_held_to_its_curated_recipes_bars_and_a_retired_one_to_none(tmp_path):
+    for seed in range(3):
+        fake_run(tmp_path / "runs", f"stm_paper__{seed}", "stm", [9, 9, 9, 0])
+    run = fake_run(tmp_path / "runs", "stm_papernear__0", "stm", [9, 3, 3, 3])
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "vae": {"train": False}, "optim": {"compile": True}}))
+    for run in sorted((tmp_path / "runs").iterdir()):
+        collect_run(run, tmp_path / "study" / run.name)
+    groups = groups_of(load_study(tmp_path / "study"))
+    plans = rb.group_plans(groups)
+    assert list(plans) == ["stm_paper"] and plans["stm_paper"] == rb.recipe_plan("frozen")
+    (line,) = rb.recipe_lines("stm_paper", groups["stm_paper"], plans["stm_paper"])
+    assert line.startswith(
+        "- frozen (runs `stm_paper`), latest.pt, IQM over seeds 0, 1, 2: train corridor finish 75.0%"
+    )
+    assert "Eq. 2 97.2% (bar 86.4%: met)" in line and "finish 75.0% (bar 80.0%: missed by 5.0 points)" in line
+    history = rb.history_table(groups, plans)
+    (row,) = [r for r in history if r.startswith("| stm_papernear |")]
+    assert "`vae.train=false`" in row and "optim.compile" not in row and "bar" not in row
+    assert "| 25.0% / " in row  # one flight of four finishes
+    assert "- `vae.train`: the VAE is frozen during RL (the paper trains it alongside the agent)" in history
+
+
+def test_every_table_gives_the_finish_share_beside_eq2(tmp_path):
+    collect_run(fake_run(tmp_path / "runs", "stm__0", "stm", [9, 9, 3, 1]), tmp_path / "study" / "stm__0")
+    groups = groups_of(load_study(tmp_path / "study"))
+    header, _, row = summary_table(groups, "train")
+    assert "| Eq. 2 mean [95% CI] | finish per seed | finish IQM [95% CI] |" in header
+    assert "| 50.0% | 50.0% [" in row and "(1 seed; CI over flights)" in row
+
+
+def test_verdicts_say_by_how_much_a_bar_is_missed():
+    assert rb.verdict(0.90, 0.95, "eq2") == "missed by 5.0 points" and rb.verdict(0.95, 0.95, "finish") == "met"
+    assert rb.verdict(28.2, 32.0, "distance") == "missed by 3.8 m"

@@ -1,0 +1,360 @@
+"""The recipes' bars, read as data, and the report's lines about recipes.
+
+A run whose ``config.json`` records a plan (:class:`~torchrl_vaenav.config.PlanConfig`) is held to its own
+``plan.bars`` on the flights of ``plan.checkpoint`` (``latest``: ``<run>/eval/``, ``best``: ``<run>/eval_best/``), by
+the IQM over its recipe's first ``plan.seeds`` seeds. Runs made before plans existed are mapped by
+:data:`LEGACY_RECIPES` to the curated recipe they were (``recipes/config/recipe/<name>.yaml``), whose plan is read
+from the YAML. Every other old recipe is retired: the report gives its figures in a history table, with no bars.
+
+Every figure of a recipe is given three ways: the finish share (flights that pass every obstacle), Equation 2 and
+the mean distance (m); none alone.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from torchrl_vaenav.config import BAR_FAMILIES, PlanConfig, TrainConfig, parse_bar, validate_plan
+from torchrl_vaenav.evaluation.stats import SeedAggregate, seed_aggregate
+from torchrl_vaenav.evaluation.study import BEST, PAPER_REARRANGED_STM_RATE, PAPER_TRAIN, StudyRun, run_summary
+
+# old run folder group (results/confirm, made before runs recorded a plan) -> the curated recipe it was
+LEGACY_RECIPES = {
+    "stm_paper": "frozen",
+    "stm_papernearmir": "papernearmir",
+    "stm_best": "spread",
+    "stm_allnearmir": "allnearmir",
+}
+METRICS = {"finish": "success_rate", "eq2": "average_avoidance_rate", "distance": "average_distance_m"}
+LABELS = {"finish": "finish", "eq2": "Eq. 2", "distance": "distance"}
+FAMILY_NAMES = {"train": "train corridor", "rearranged": "rearranged corridor", "random": "held-out random corridors"}
+ORDER_MODELS = ("stm", "continuous", "single")  # the paper's order, best first
+# What each configuration key a retired recipe changed does, read against the paper (sections 3 and 4;
+# TrainConfig's defaults are the paper's method).
+DEPARTURES = {
+    "env.layout": "training corridors other than the paper's fixed train corridor",
+    "env.start_spread": "a share of the training flights starts before a random obstacle slot, not at the start line",
+    "env.train_share": "a share of the training resets on the train corridor",
+    "env.shuffled_share": "a share of the training resets on the train corridor's obstacles in a new order",
+    "env.finish": "the finish ends a flight as a truncation (the target bootstraps), the end wall out of the camera's "
+    "range; the rewards are Table 3's",
+    "vae.init": "the VAE is fitted before RL and loaded from this file (recipes/fit_vae.py: frames rendered from poses "
+    "spread over corridors, no policy)",
+    "vae.train": "the VAE is frozen during RL (the paper trains it alongside the agent)",
+    "optim.n_steps": "n-step TD targets (the paper: 1-step)",
+    "optim.mirror": "a share of each TD3 batch is the mirror image of its transitions about the corridor's centre "
+    "plane (frames flipped, lateral IMU values and vy negated)",
+    "optim.lr_final_scale": "the TD3 learning rates decay linearly over the run",
+    "eval.layouts": "best.pt is chosen on a periodic evaluation over these corridors (seeds 10000+, never the test "
+    "seeds); it changes no training",
+    "collector.exploration": "the exploration noise's kind",
+    "collector.exploration_scale": "the exploration noise's scale",
+    "collector.exploration_final_scale": "the exploration noise decays to this scale over the run",
+}
+UNKNOWN = "not an option of this checkout's TrainConfig (the run was made by another version)"
+# The sections and keys of TrainConfig that change how a run is named, logged, evaluated or computed, not what it
+# learns. Hydra's run-folder names (recipes/config/train.yaml, hydra.job.config.override_dirname.exclude_keys)
+# leave out the run's name keys and a subset of these (tests/evaluation/test_report.py keeps them in step).
+NOT_LEARNING = (
+    "logger",
+    "output_dir",
+    "resume",
+    "progress",
+    "device",
+    "seed",
+    "checkpoint_every",
+    "plan",  # the test flights and the bars: chosen by `recipe=...`, they change no training
+    "eval.final_flights",  # the test flights replace the run's final evaluation
+    "optim.compile",  # the same losses compiled (CompiledTD3Loss): same arithmetic
+    "collector.num_workers",  # how collection is spread over processes
+    "collector.encode",  # where the VAE encodes (main process or worker)
+)
+
+
+def recipe_folder() -> Path:
+    """``recipes/config/recipe/``: an installed wheel's copy (``torchrl_vaenav/recipes/``), else the checkout's."""
+    package = Path(__file__).resolve().parents[1]
+    for folder in (package / "recipes", package.parent / "recipes"):
+        if (folder / "config" / "recipe").is_dir():
+            return folder / "config" / "recipe"
+    raise FileNotFoundError(f"no recipes/config/recipe/ beside {package}")
+
+
+def recipe_plan(name: str, folder: Path | None = None) -> PlanConfig:
+    """The ``plan`` of ``recipes/config/recipe/<name>.yaml``, merged over the plans of the recipes its defaults list
+    names in Hydra's order (``_self_`` where it stands, else last). Only the plan nodes are read, so no resolver of
+    the other nodes (``${vaenav_vae:...}``) is needed.
+
+    Raises:
+        FileNotFoundError: no such recipe (the message lists those there are).
+        ValueError: a defaults entry that is not a recipe's name, or a plan :func:`validate_plan` refuses.
+    """
+    folder = recipe_folder() if folder is None else Path(folder)
+    path = folder / f"{name}.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"recipe {name!r}: no {path}; the recipes: {sorted(p.stem for p in folder.glob('*.yaml'))}"
+        )
+    node = OmegaConf.load(path)
+    defaults = list(node.get("defaults", []))
+    if "_self_" not in defaults:
+        defaults.append("_self_")
+    merged = OmegaConf.structured(PlanConfig)
+    for entry in defaults:
+        if entry == "_self_":
+            merged = OmegaConf.merge(merged, node.get("plan", {}))
+        elif isinstance(entry, str):
+            merged = OmegaConf.merge(merged, OmegaConf.structured(recipe_plan(entry, folder)))
+        else:
+            raise ValueError(f"{path}: defaults entry {entry!r} is not a recipe's name")
+    return validate_plan(OmegaConf.to_object(merged))
+
+
+def config_plan(config: Mapping) -> PlanConfig | None:
+    """The plan a run's ``config.json`` records, or ``None`` (a run made before plans)."""
+    if "plan" not in config:
+        return None
+    try:
+        plan = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(PlanConfig), config["plan"]))
+    except Exception as err:  # omegaconf's errors: an unknown field or a wrong type
+        raise ValueError(f"config.json's plan is not a PlanConfig ({err})") from None
+    return validate_plan(plan)
+
+
+def group_plans(groups: Mapping[str, Sequence[StudyRun]], folder: Path | None = None) -> dict[str, PlanConfig]:
+    """``{group: plan}`` for the groups held to bars: their runs' recorded plan, else :data:`LEGACY_RECIPES`'.
+
+    Raises:
+        ValueError: the runs of one group record different plans.
+    """
+    out = {}
+    for group, runs in groups.items():
+        plans = [p for r in runs if (p := config_plan(r.config)) is not None]
+        if plans:
+            if any(p != plans[0] for p in plans):
+                raise ValueError(f"the runs of {group} record different plans; give each recipe its own folder")
+            out[group] = plans[0]
+        elif group in LEGACY_RECIPES:
+            out[group] = recipe_plan(LEGACY_RECIPES[group], folder)
+    order = list(LEGACY_RECIPES.values())  # the paper's protocol first, the project's best last; then by name
+    return dict(sorted(out.items(), key=lambda gp: (order.index(gp[1].recipe) if gp[1].recipe in order else -1, gp[0])))
+
+
+def by_seed(runs: Sequence[StudyRun]) -> list[StudyRun]:
+    return sorted(runs, key=lambda r: r.seed if r.seed is not None else -1)
+
+
+def figures(runs: Sequence[StudyRun], family: str) -> dict[str, SeedAggregate] | None:
+    """Finish share, Eq. 2 and distance over the seeds of ``runs`` on ``family`` (``None`` when none was flown)."""
+    rows = [s for r in runs if (s := run_summary(r, family)) is not None]
+    if not rows:
+        return None
+    return {metric: seed_aggregate([s[key] for s in rows]) for metric, key in METRICS.items()}
+
+
+def value_text(metric: str, value: float) -> str:
+    return f"{value:.1f} m" if metric == "distance" else f"{100 * value:.1f}%"
+
+
+def verdict(value: float, bar: float, metric: str) -> str:
+    """``"met"`` or ``"missed by 5.0 points"`` (``"missed by 3.8 m"`` for a distance)."""
+    if value >= bar:
+        return "met"
+    return f"missed by {bar - value:.1f} m" if metric == "distance" else f"missed by {100 * (bar - value):.1f} points"
+
+
+def figures_text(fig: Mapping[str, SeedAggregate], bars: Mapping[str, float] | None = None) -> str:
+    """``"finish 55.0%, Eq. 2 94.8% (bar 86.4%: met), distance 34.9 m"``: IQMs, with a verdict where a bar holds."""
+    cells = []
+    for metric in METRICS:
+        value = fig[metric].iqm.point
+        cell = f"{LABELS[metric]} {value_text(metric, value)}"
+        if bars and metric in bars:
+            cell += f" (bar {value_text(metric, bars[metric])}: {verdict(value, bars[metric], metric)})"
+        cells.append(cell)
+    return ", ".join(cells)
+
+
+def recipe_lines(group: str, runs: Sequence[StudyRun], plan: PlanConfig) -> list[str]:
+    """A recipe's bars over its first ``plan.seeds`` seeds, each met or missed by how much, and with more seeds a
+    second line with the figures over all of them."""
+    prefix = BEST if plan.checkpoint == "best" else ""
+    bars: dict[str, dict[str, float]] = {}
+    for text in plan.bars:
+        family, metric, value = parse_bar(text)
+        bars.setdefault(family, {})[metric] = value
+    runs = by_seed(runs)
+    held = runs[: plan.seeds]
+    parts, met, total = [], 0, 0
+    for family in BAR_FAMILIES:
+        fig, due = figures(held, prefix + family), bars.get(family, {})
+        total += len(due)
+        if fig is None:
+            if due:
+                parts.append(f"{FAMILY_NAMES[family]} not flown (its {len(due)} bar(s): missed)")
+            continue
+        met += sum(fig[m].iqm.point >= v for m, v in due.items())
+        parts.append(f"{FAMILY_NAMES[family]} {figures_text(fig, due)}")
+    source = "" if group == plan.recipe else f" (runs `{group}`)"
+    seeds = ", ".join(str(r.seed) for r in held)
+    few = "" if len(held) >= plan.seeds else f"; the bars ask for {plan.seeds}"
+    head = f"- {plan.recipe}{source}, {CHECKPOINTS[plan.checkpoint]}, IQM over seeds {seeds}{few}: "
+    lines = [head + "; ".join(parts) + f". Bars met: {met} of {total}."]
+    if len(runs) > len(held):
+        every = [f"{FAMILY_NAMES[f]} {figures_text(x)}" for f in BAR_FAMILIES if (x := figures(runs, prefix + f))]
+        lines.append(f"    - over all {len(runs)} seeds: " + "; ".join(every) + ".")
+    return lines
+
+
+CHECKPOINTS = {"latest": "latest.pt", "best": "best.pt"}
+
+
+def bar_lines(groups: Mapping[str, Sequence[StudyRun]], plans: Mapping[str, PlanConfig]) -> list[str]:
+    """One entry per group held to bars (:func:`recipe_lines`), then the paper's ordering per recipe."""
+    lines = [line for group, plan in plans.items() for line in recipe_lines(group, groups[group], plan)]
+    return lines + orderings(groups)
+
+
+def orderings(groups: Mapping[str, Sequence[StudyRun]]) -> list[str]:
+    """The paper's ordering stm > continuous > single by Eq. 2 on the train corridor, per ``<model>_<recipe>``
+    recipe that more than one of those models was run with, each with its finish share and distance."""
+    split = [g.split("_", 1) for g in groups if "_" in g]
+    recipes = sorted({rest for model, rest in split if model in ORDER_MODELS})
+    lines = []
+    for recipe in recipes:
+        ranked = [(m, x) for m in ORDER_MODELS if (x := figures(groups.get(f"{m}_{recipe}", []), "train"))]
+        if len(ranked) < 2:
+            continue
+        ours = sorted(ranked, key=lambda mx: -mx[1]["eq2"].iqm.point)
+        holds = "holds" if [m for m, _ in ours] == [m for m, _ in ranked] else "does not hold"
+        seeds = min(x["eq2"].seeds for _, x in ranked)
+        asked = "" if seeds >= 3 else " (the bar asks for 3 seeds each)"
+        cells = [f"{m} ({figures_text(x)}, {x['eq2'].seeds} seed(s))" for m, x in ours]
+        lines.append(
+            f"- Ordering under the {recipe} recipe, by Eq. 2 IQM on the train corridor: {' > '.join(cells)}"
+            + f"; the paper's order {' > '.join(m for m, _ in ranked)} {holds}{asked}."
+        )
+    return lines
+
+
+def side_by_side(groups: Mapping[str, Sequence[StudyRun]], plans: Mapping[str, PlanConfig]) -> list[str]:
+    """The recipes held to bars in one table beside the paper's figures, each with its departures from the paper's
+    method (``plan.departures``)."""
+    if not plans:
+        return []
+    header = "| | the paper (stm) | " + " | ".join(f"{p.recipe}" for p in plans.values()) + " |"
+    paper = {
+        ("train", "eq2"): f"{100 * PAPER_TRAIN['stm'][1]:.1f}%",
+        ("train", "distance"): f"{PAPER_TRAIN['stm'][0]} m",
+        ("rearranged", "eq2"): f"about {100 * PAPER_REARRANGED_STM_RATE:.0f}%",
+    }
+    rows = {"runs": ["-"], "checkpoint": ["-"], "seeds": ["-"]}
+    for family in BAR_FAMILIES:
+        for metric in METRICS:
+            rows[f"{FAMILY_NAMES[family]}: {LABELS[metric]} IQM"] = [paper.get((family, metric), "-")]
+    notes = []
+    for group, plan in plans.items():
+        prefix = BEST if plan.checkpoint == "best" else ""
+        rows["runs"].append(f"`{group}`")
+        rows["checkpoint"].append(CHECKPOINTS[plan.checkpoint])
+        rows["seeds"].append(str(len(groups[group])))
+        for family in BAR_FAMILIES:
+            fig = figures(groups[group], prefix + family)
+            for metric in METRICS:
+                cell = "not flown"
+                if fig is not None:
+                    agg = fig[metric]
+                    cell = agg.iqm.format(100, unit="%") if metric != "distance" else f"{agg.iqm.point:.1f} m"
+                rows[f"{FAMILY_NAMES[family]}: {LABELS[metric]} IQM"].append(cell)
+        notes.append(f"- {plan.recipe}: " + ("; ".join(plan.departures) or "none (the paper's method)") + ".")
+    return [
+        "## The recipes side by side",
+        "",
+        "IQM over every seed of 100 test flights per corridor (95% bootstrap interval over seeds), with the checkpoint "
+        "each recipe's plan names; finish = the share of flights that pass every obstacle. What each recipe changes "
+        "from the paper's method (TrainConfig's defaults), as its plan states it:",
+        "",
+        *notes,
+        "",
+        header,
+        "|---" * (2 + len(plans)) + "|",
+        *(f"| {name} | " + " | ".join(cells) + " |" for name, cells in rows.items()),
+        "",
+    ]
+
+
+def _not_learning(name: str) -> bool:
+    return any(name == key or name.startswith(key + ".") for key in NOT_LEARNING)
+
+
+def config_departures(config: Mapping) -> list[tuple[str, object, str]]:
+    """``(key, value, what it does)`` for each option of a run's ``config`` that differs from ``TrainConfig``'s
+    defaults (the paper's method), :data:`NOT_LEARNING` left out; an option this checkout's ``TrainConfig`` lacks is
+    named with :data:`UNKNOWN`."""
+    defaults = asdict(TrainConfig())
+    out = []
+    for section, values in config.items():
+        if _not_learning(section) or not isinstance(values, dict):
+            continue
+        for key, value in values.items():
+            name = f"{section}.{key}"
+            if _not_learning(name) or name == "model.name":  # the model is a column of its own
+                continue
+            if key not in defaults.get(section, {}):
+                out.append((name, value, UNKNOWN))
+            elif defaults[section][key] != value:
+                default = json.dumps(defaults[section][key])
+                out.append((name, value, DEPARTURES.get(name, f"changed from TrainConfig's default, {default}")))
+    return out
+
+
+def history_table(groups: Mapping[str, Sequence[StudyRun]], plans: Mapping[str, PlanConfig]) -> list[str]:
+    """The retired recipes (every group without a plan): what each changed, its figures on each corridor family
+    (IQM over every seed; best.pt where it chose one on a periodic evaluation, ``eval.layouts``), no bars."""
+    retired = {g: by_seed(rs) for g, rs in groups.items() if g not in plans and rs and rs[0].seed is not None}
+    if not retired:
+        return []
+    families = [
+        f
+        for f in BAR_FAMILIES
+        if any(run_summary(r, f) or run_summary(r, BEST + f) for rs in retired.values() for r in rs)
+    ]
+    lines = [
+        "## Retired recipes",
+        "",
+        "The recipes tried on the way to the curated ones, kept as a record: no bars. Each row: what the recipe "
+        "changed from TrainConfig's defaults (its first seed's config.json; the keys are explained below the "
+        "table), and "
+        "finish / Eq. 2 / distance IQM over its seeds (best.pt where the recipe chose one on a periodic evaluation).",
+        "",
+        "| recipe | model | what it changed | checkpoint | seeds | "
+        + " | ".join(f"{FAMILY_NAMES[f]}: finish / Eq. 2 / distance" for f in families)
+        + " |",
+        "|---" * (5 + len(families)) + "|",
+    ]
+    used = {}
+    for group, runs in retired.items():
+        config = runs[0].config
+        best = bool(config.get("eval", {}).get("layouts"))
+        changes = config_departures(config)
+        used.update((key, what) for key, _, what in changes)
+        cells = []
+        for family in families:
+            fig = figures(runs, (BEST if best else "") + family)
+            if fig is None:
+                cells.append("-")
+                continue
+            cells.append(" / ".join(value_text(m, fig[m].iqm.point) for m in METRICS))
+        changed = ", ".join(f"`{k}={json.dumps(v)}`" for k, v, _ in changes) or "none"
+        lines.append(
+            f"| {group} | {runs[0].model} | {changed} | {'best.pt' if best else 'latest.pt'} | {len(runs)} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    legend = [f"- `{key}`: {what}" for key, what in sorted(used.items())]
+    return [*lines, "", *legend, ""]
