@@ -8,7 +8,8 @@
 The ``vae.pt`` it writes starts a training run with ``vae.init=<path>`` (``vae.train=false`` keeps it frozen).
 
 Writes ``vae.pt`` (the trained VAE), ``depth_by_obstacle.png`` (RGB / true depth / predicted depth per
-obstacle), ``depth_by_obstacle.md`` and ``losses.csv``.
+obstacle), ``depth_by_obstacle.md`` and ``losses.csv``, each atomically and durably (a kill leaves the old
+file or the whole new one).
 """
 
 from __future__ import annotations
@@ -16,13 +17,14 @@ from __future__ import annotations
 import argparse
 import csv
 import functools
+import io
 import time
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 
-from torchrl_vaenav.checkpoint import save_vae
+from torchrl_vaenav.checkpoint import save_vae, write_text_atomic
 from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle, depth_figure
 from torchrl_vaenav.models import ConvVAE
 from torchrl_vaenav.sim.layouts import parse_order
@@ -99,12 +101,9 @@ def main(argv: list[str] | None = None) -> int:
     after = depth_error_by_obstacle(vae, test, **clip)
     save_vae(args.out / "vae.pt", vae)
     depth_figure(vae, test, args.out / "depth_by_obstacle.png", **clip)
-    with open(args.out / "losses.csv", "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["update", "loss", "depth_error_m"])
-        writer.writerows(
-            [i, loss, err] for i, (loss, err) in enumerate(zip(result.losses, result.depth_errors_m, strict=True))
-        )
+    rows = [["update", "loss", "depth_error_m"]]
+    rows += [[i, loss, err] for i, (loss, err) in enumerate(zip(result.losses, result.depth_errors_m, strict=True))]
+    write_text_atomic(args.out / "losses.csv", _csv_text(rows))
     shown = {
         k: " ".join(v) if isinstance(v, list) else v for k, v in vars(args).items() if k != "out" and v is not None
     }
@@ -122,13 +121,19 @@ def main(argv: list[str] | None = None) -> int:
         for o in sorted(after)
     ]
     table = "\n".join(lines) + "\n"
-    (args.out / "depth_by_obstacle.md").write_text(table)
+    write_text_atomic(args.out / "depth_by_obstacle.md", table)
     print(table)
     print(
         f"wrote {args.out}/vae.pt, depth_by_obstacle.png, depth_by_obstacle.md, losses.csv "
         f"({time.perf_counter() - t0:.0f} s)"
     )
     return 0
+
+
+def _csv_text(rows: list[list]) -> str:
+    text = io.StringIO(newline="")
+    csv.writer(text).writerows(rows)
+    return text.getvalue()
 
 
 def _split_over_layouts(collect, frames: int, layouts: list[str], *, seed: int) -> TensorDict:

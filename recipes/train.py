@@ -21,7 +21,6 @@ named by the sweep's directory unless ``logger.group`` is set.
 from __future__ import annotations
 
 import functools
-import json
 import sys
 from pathlib import Path
 
@@ -30,15 +29,20 @@ from hydra.core.config_store import ConfigStore
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_vaenav.checkpoint import CheckpointError, write_text_atomic
+from torchrl_vaenav.checkpoint import CheckpointError, write_json_atomic
 from torchrl_vaenav.config import TrainConfig, error_line, validate
 from torchrl_vaenav.evaluation.tables import flight_summary_line
+from torchrl_vaenav.run_logs import counters_record
 from torchrl_vaenav.training import train
 
 
 def job_suffix(mode: RunMode | None, override_dirname: str) -> str:
-    """``"__" + override_dirname`` for a multirun job with overrides outside the run's name, else ``""``."""
-    return f"__{override_dirname}" if mode == RunMode.MULTIRUN and override_dirname else ""
+    """``"__" + override_dirname`` for a multirun job with overrides outside the run's name, else ``""``. It is one
+    folder name: a ``/`` or ``\\`` in an override's value (``vae.init=results/a/vae.pt``), which would nest the
+    job's run folder, is written ``%2F`` / ``%5C``, as in a URL."""
+    if mode != RunMode.MULTIRUN or not override_dirname:
+        return ""
+    return "__" + override_dirname.replace("/", "%2F").replace("\\", "%5C")
 
 
 def sweep_group(mode: RunMode | None, sweep_dir: str) -> str | None:
@@ -107,9 +111,10 @@ def main(cfg: DictConfig) -> None:
     if result.interrupted:  # scripts/study.sh takes a result.json as "this run is finished": none here
         return
     # written last and atomically
-    write_text_atomic(
+    write_json_atomic(  # counters.best_eval: null while no evaluation scored
         Path(config.output_dir) / "result.json",
-        json.dumps({"counters": vars(c), "timing": vars(t), "last_eval": result.last_eval}, indent=2, default=str),
+        {"counters": counters_record(c), "timing": vars(t), "last_eval": result.last_eval},
+        default=str,
     )
 
 

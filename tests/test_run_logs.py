@@ -1,11 +1,15 @@
 """RunLogger: scalars and videos beside each other in the CSV logger's folder and the offline wandb run."""
 
+import json
+import math
+
 import numpy as np
 import pytest
+from durable import durable, inode, record_fsyncs
 
 from torchrl_vaenav.config import TrainConfig
 from torchrl_vaenav.evaluation.video import write_gif
-from torchrl_vaenav.run_logs import RunLogger, read_scalars
+from torchrl_vaenav.run_logs import SCALARS, RunLogger, counters_record, read_scalars
 
 
 def config(backend: str) -> TrainConfig:
@@ -78,3 +82,42 @@ def test_eval_video_logs_a_flight_of_the_final_policy(tmp_path):
     ):
         with pytest.raises(ValueError, match=message):
             validate(smoke(tmp_path, "single", **bad))
+
+
+def test_config_json_is_written_atomically_and_durably(tmp_path, monkeypatch):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text("{}")  # a resumed run's: replaced by a rename, never rewritten in place
+    before = inode(run / "config.json")
+    flushed = record_fsyncs(monkeypatch)
+    RunLogger(run, config("csv")).close()
+    assert json.loads((run / "config.json").read_text()) == config("csv").to_dict()
+    assert inode(run / "config.json") != before and durable(run / "config.json", flushed)
+
+
+def test_the_csv_rows_a_resume_drops_are_dropped_atomically_and_durably(tmp_path, monkeypatch):
+    run = tmp_path / "run"
+    run.mkdir()
+    logger = RunLogger(run, config("csv"))
+    for step in (100, 200, 300):
+        logger.log("train/flights", step / 100, step=step)
+    logger.close()
+    path = run / SCALARS / "train" / "flights.csv"
+    before = inode(path)
+    stale = path.with_name(".flights.0a1b2c.tmp.csv")  # a rewrite that a kill interrupted
+    stale.write_text("100,9.0\n")
+    flushed = record_fsyncs(monkeypatch)
+    RunLogger(run, config("csv"), resume_step=200).close()
+    assert read_scalars(run) == {"train/flights": [(100, 1.0), (200, 2.0)]}
+    assert inode(path) != before and durable(path, flushed)
+    assert not stale.exists(), "the interrupted rewrite's file is removed"
+    stale.write_text("100,9.0\n")
+    assert list(read_scalars(run)) == ["train/flights"], "and never read as a curve"
+
+
+def test_best_eval_is_null_in_json_until_an_evaluation_scores():
+    from torchrl_vaenav.training.td3 import Counters
+
+    assert counters_record(Counters())["best_eval"] is None
+    assert counters_record(Counters(best_eval=0.25))["best_eval"] == 0.25
+    assert math.isinf(Counters().best_eval), "the trainer itself keeps -inf: any first score beats it"

@@ -16,10 +16,11 @@ one is refused.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
+import secrets
 import shutil
 import struct
-import tempfile
 from pathlib import Path
 
 import torch
@@ -44,13 +45,43 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+# as tempfile.mkstemp opens its files (a new file, never one that was there, nor a link), but with a plain open()'s
+# mode: 0o666 less the umask, which the kernel applies (mkstemp's files are 0o600 whatever the umask, so a run's
+# checkpoints and logs were unreadable to the user's group). The umask is never read here: reading it means
+# setting it, which would race with other threads creating files
+_NEW_FILE = os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0)
+
+
+def _create_new(folder: Path, prefix: str, suffix: str, create):
+    """``create(name)`` for a new name ``<folder>/<prefix><random><suffix>`` (another is drawn while one is
+    taken): ``(what create returned, name)``."""
+    for _ in range(100):
+        name = os.path.join(folder, f"{prefix}{secrets.token_hex(6)}{suffix}")
+        try:
+            return create(name), name
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name {prefix}*{suffix} in {folder} after 100 tries")
+
+
+def _new_temp_file(folder: Path, prefix: str, suffix: str) -> tuple[int, str]:
+    """A new file (its descriptor and name) with the mode ``open(name, "w")`` would give it."""
+    return _create_new(folder, prefix, suffix, lambda name: os.open(name, _NEW_FILE, 0o666))
+
+
+def _new_temp_dir(folder: Path, prefix: str, suffix: str) -> str:
+    """A new folder with the mode ``os.mkdir`` gives (0o777 less the umask; not ``tempfile.mkdtemp``'s 0o700)."""
+    return _create_new(folder, prefix, suffix, lambda name: os.mkdir(name, 0o777))[1]
+
+
 def atomic_write(path: str | os.PathLike, write) -> Path:
     """Write a file atomically with a writer that takes a path: ``write(tmp)`` writes a temporary file
     beside ``path`` (same suffix, for writers that check it), which is fsynced and renamed over ``path``;
-    the folder is fsynced after the rename."""
+    the folder is fsynced after the rename. The file gets the mode ``open()`` would give it (0o666 less the
+    umask)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}")
+    fd, tmp = _new_temp_file(path.parent, f".{path.stem}.", f".tmp{path.suffix}")
     os.close(fd)
     try:
         write(tmp)
@@ -62,6 +93,22 @@ def atomic_write(path: str | os.PathLike, write) -> Path:
             os.remove(tmp)
     _fsync_dir(path.parent)
     return path
+
+
+def link_atomic(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
+    """Make ``dst`` the file ``src`` is now, atomically and durably: a hard link beside ``dst`` renamed over it,
+    then an fsync of the folder; on a file system without hard links, a copy through :func:`atomic_write`
+    (fsynced before its rename). ``src`` and ``dst`` share a folder."""
+    src, dst = Path(src), Path(dst)
+    tmp = dst.with_name(f".{dst.name}.link.tmp")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(src, tmp)
+    except OSError:
+        return atomic_write(dst, lambda copy: shutil.copyfile(src, copy))
+    os.replace(tmp, dst)
+    _fsync_dir(dst.parent)
+    return dst
 
 
 def _fsync_tree(folder: Path) -> None:
@@ -84,7 +131,7 @@ def write_dir_atomic(path: str | os.PathLike, write) -> Path:
     if path.exists():
         raise FileExistsError(f"{path} already exists: write_dir_atomic writes a new folder")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    tmp = Path(_new_temp_dir(path.parent, f".{path.name}.", ".tmp"))
     try:
         write(tmp)
         _fsync_tree(tmp)
@@ -102,6 +149,18 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     if not isinstance(text, str):
         raise TypeError(f"write_text_atomic writes a str, got {type(text).__name__}")
     return atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8", newline=""))
+
+
+def write_json_atomic(path: str | os.PathLike, data, *, default=None) -> Path:
+    """Write ``data`` as JSON (indented by 2) with :func:`write_text_atomic`. Only valid JSON is written:
+    a NaN or an infinity (which ``json.dumps`` would write as ``NaN`` / ``Infinity``, and which ``jq`` and
+    JavaScript refuse) raises ValueError naming ``path``, and nothing is written; callers map the values that
+    can be non-finite to ``null`` first. ``default``: as ``json.dumps``'s (e.g. ``str`` for paths)."""
+    try:
+        text = json.dumps(data, indent=2, default=default, allow_nan=False)
+    except ValueError as err:  # json's "Out of range float values are not JSON compliant"
+        raise ValueError(f"{path} not written: its data holds a NaN or an infinity, not JSON ({err})") from None
+    return write_text_atomic(path, text)
 
 
 def _feed(h, value) -> None:
@@ -150,7 +209,7 @@ def save_checkpoint(path: str | os.PathLike, payload: dict, *, kind: str) -> Pat
     data = {"format": FORMAT, "version": VERSION, "kind": kind, **payload}
     data[DIGEST_KEY] = payload_digest(data)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = _new_temp_file(path.parent, f".{path.name}.", ".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
             torch.save(data, f)

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import csv
 import hashlib
-import json
+import math
 import os
 import shutil
 from pathlib import Path
 
 from torchrl.record.loggers import CSVLogger
+
+from torchrl_vaenav.checkpoint import atomic_write, write_json_atomic
 
 SCALARS = "csv/scalars"
 VIDEO_SUFFIXES = (".gif", ".mp4")
@@ -19,15 +21,16 @@ class RunLogger:
     """Logs scalars to ``<out>/csv/scalars/<name>.csv`` and, unless ``logger.backend == "csv"``, to a
     wandb run in ``<out>/wandb`` (``mode="offline"`` writes a run that ``wandb sync`` can upload later).
 
-    The whole configuration is written to ``<out>/config.json`` and logged as the wandb run's config.
-    On resume, CSV rows logged after the checkpoint's frame count are dropped first, so curves continue
-    without duplicates; the wandb run is resumed under the same id.
+    The whole configuration is written to ``<out>/config.json`` (atomically and durably) and logged as the
+    wandb run's config. On resume, CSV rows logged after the checkpoint's frame count are dropped first (each
+    file rewritten atomically and durably), so curves continue without duplicates; the wandb run is resumed
+    under the same id.
     """
 
     def __init__(self, out: Path, cfg, *, resume_step: int | None = None) -> None:
         self.out = Path(out)
         config = cfg.to_dict()
-        (self.out / "config.json").write_text(json.dumps(config, indent=2))
+        write_json_atomic(self.out / "config.json", config)
         if resume_step is not None:
             _truncate_csv(self.out / SCALARS, resume_step)
         self.csv = CSVLogger(exp_name="csv", log_dir=str(self.out))
@@ -90,14 +93,34 @@ class RunLogger:
             self.wandb = None
 
 
+def counters_record(counters) -> dict:
+    """A run's counters (the trainer's ``Counters``) as ``summary.json`` and ``result.json`` hold them:
+    ``best_eval`` is ``null`` while no evaluation has scored (the trainer starts it at -inf, which JSON
+    cannot hold)."""
+    record = dict(vars(counters))
+    if not math.isfinite(record["best_eval"]):
+        record["best_eval"] = None
+    return record
+
+
+def _scalar_files(folder: Path) -> list[Path]:
+    """The CSV logger's files under ``folder``; not the hidden temporary files of a rewrite that a kill
+    interrupted (``.<name>.<random>.tmp.csv``)."""
+    return sorted(p for p in folder.glob("**/*.csv") if not p.name.startswith("."))
+
+
 def _truncate_csv(folder: Path, step: int) -> None:
-    for path in folder.glob("**/*.csv"):
+    for stale in folder.glob("**/.*.tmp.csv"):  # a rewrite below that a kill interrupted
+        stale.unlink()
+    for path in _scalar_files(folder):
         with open(path, newline="") as f:
             rows = [r for r in csv.reader(f) if r and int(float(r[0])) <= step]
-        tmp = path.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="") as f:
-            csv.writer(f).writerows(rows)
-        os.replace(tmp, path)
+
+        def write(tmp, rows=rows):
+            with open(tmp, "w", newline="") as f:
+                csv.writer(f).writerows(rows)
+
+        atomic_write(path, write)
 
 
 def read_scalars(out: Path) -> dict[str, list[tuple[int, float]]]:
@@ -111,7 +134,7 @@ def read_scalars(out: Path) -> dict[str, list[tuple[int, float]]]:
     if not folder.is_dir():
         raise FileNotFoundError(f"{out}: no logged scalars (expected {folder} or {Path(out) / 'scalars'})")
     result = {}
-    for path in sorted(folder.glob("**/*.csv")):
+    for path in _scalar_files(folder):
         name = str(path.relative_to(folder).with_suffix(""))
         with open(path, newline="") as f:
             result[name] = [(int(float(s)), float(v)) for s, v in csv.reader(f)]

@@ -131,8 +131,19 @@ any_values = st.one_of(
 )
 
 
+def _leaves(data: dict, prefix: str = "") -> set[str]:
+    """The dotted path of every value a configuration holds, nested groups walked down to their leaves."""
+    paths = set()
+    for key, value in data.items():
+        paths |= _leaves(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}"}
+    return paths
+
+
 def test_every_config_field_is_covered():
-    assert len(CONFIG_FIELDS) >= 50 and "optim.n_steps" in CONFIG_FIELDS and "seed" in CONFIG_FIELDS
+    """The fields fuzzed below are exactly the values a configuration holds (as config.json writes them): none
+    left out, and no group fuzzed as one value in place of its fields."""
+    assert sorted(CONFIG_FIELDS) == sorted(_leaves(TrainConfig().to_dict()))
+    assert len(CONFIG_FIELDS) == len(set(CONFIG_FIELDS))
 
 
 @pytest.mark.parametrize("path", CONFIG_FIELDS)

@@ -1,15 +1,34 @@
 """Short versions of the reliability runs (the full ones: python -m torchrl_vaenav.reliability ...)."""
 
+import fnmatch
+import os
+import sys
+from pathlib import Path
+
 import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import open_dict
 from smoke import smoke
 
 from torchrl_vaenav.agent_io import load_agent
+from torchrl_vaenav.checkpoint import save_checkpoint, write_dir_atomic
 from torchrl_vaenav.evaluation import fly_policy, fly_reference
-from torchrl_vaenav.reliability.kill import FULL_OVERRIDES, KillReport, _command, _compare_updates, _write_target
+from torchrl_vaenav.reliability.kill import (
+    FULL_EVAL_EVERY,
+    WRITES,
+    KillReport,
+    _command,
+    _compare_updates,
+    _write_target,
+)
 from torchrl_vaenav.reliability.kill import run as kill_trials
 from torchrl_vaenav.reliability.parallel import killed_worker
 from torchrl_vaenav.reliability.soak import run as soak
 from torchrl_vaenav.training import train
+from torchrl_vaenav.training.buffer import DUMP_PREFIX
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_killed_parallel_worker_gives_a_clear_error():
@@ -37,17 +56,57 @@ def test_kill_trials_short(tmp_path):
         assert report.max_weight_difference == 0.0
 
 
-def test_full_kill_trials_run_the_defaults_with_wandb_and_evaluation(tmp_path):
+def _composed(cmd: list[str]) -> dict:
+    """The configuration a kill trial's command gives the recipe (``recipes/train.py``'s Hydra composition and
+    checks, as the killed process runs them), flattened to ``{"optim.gamma": 0.99, ...}``."""
+    sys.path.insert(0, str(ROOT / "recipes"))
+    try:
+        from train import to_config
+    finally:
+        sys.path.pop(0)
+    with initialize_config_dir(str(ROOT / "recipes" / "config"), version_base="1.3"):
+        cfg = compose("train", overrides=cmd[2:], return_hydra_config=True)  # less the interpreter and the script
+        HydraConfig.instance().set_config(cfg)
+        with open_dict(cfg):
+            del cfg["hydra"]
+        return _flat(to_config(cfg).to_dict())
+
+
+def _flat(data: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in data.items():
+        out.update(_flat(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value})
+    return out
+
+
+def test_full_kill_trials_run_the_defaults_with_wandb_and_evaluation(tmp_path, monkeypatch):
     """--full: TrainConfig's sizes (no smoke preset), the wandb logger offline and the periodic evaluation on,
-    and the kills that wait for a write take in the best.pt writes that the evaluations cause."""
-    full = _command(tmp_path, 8000, resume=True, seed=0, model="stm", full=True)
-    smoke = _command(tmp_path, 8000, resume=True, seed=0, model="stm")
-    assert "preset=smoke" in smoke and "preset=smoke" not in full
-    assert set(FULL_OVERRIDES) <= set(full) and "logger.backend=wandb" in full and "logger.mode=offline" in full
-    assert not any(a.startswith("eval.every_frames=100000") for a in full)
+    and the kills that wait for a write take in the best.pt writes that the evaluations cause. Checked on the
+    configuration the commands give the recipe, and on the temporary names the writes make (what a kill waits for)."""
+    defaults = _composed(["python", "train.py"])
+    full = _composed(_command(tmp_path, 8000, resume=True, seed=0, model="stm", full=True))
+    smoke = _composed(_command(tmp_path, 8000, resume=True, seed=0, model="stm"))
+    # the run's identity, budget and schedules differ from the recipe's defaults; no size does (networks, buffer,
+    # batches, VAE, optimiser, env)
+    schedule = {"output_dir", "resume", "seed", "model.name", "progress", "checkpoint_every"}
+    schedule |= {"collector.total_frames", "collector.frames_per_batch", "eval.every_frames", "eval.flights"}
+    schedule |= {"eval.final_flights", "logger.backend", "logger.mode"}
+    assert {k for k in full if full[k] != defaults[k]} <= schedule
+    assert {k for k in smoke if smoke[k] != defaults[k]} - schedule, "the smoke preset changes sizes: the check sees it"
+    assert (full["logger.backend"], full["logger.mode"]) == ("wandb", "offline")
+    assert full["eval.flights"] >= 1 and full["eval.every_frames"] == FULL_EVAL_EVERY < full["collector.total_frames"]
     assert [_write_target(n, full=True) for n in range(4)] == ["dump", "latest", "best", "dump"]
     assert [_write_target(n) for n in range(3)] == ["dump", "latest", "dump"]
     assert [_write_target(n, ("replay_buffer.checkpoint=false",)) for n in range(2)] == ["latest", "latest"]
+    # each write a kill waits for shows the temporary name the kill polls for
+    renamed, real_replace, real_rename = [], os.replace, os.rename
+    monkeypatch.setattr(os, "replace", lambda a, b: (renamed.append(Path(a).name), real_replace(a, b))[1])
+    monkeypatch.setattr(os, "rename", lambda a, b: (renamed.append(Path(a).name), real_rename(a, b))[1])
+    save_checkpoint(tmp_path / "latest.pt", {}, kind="test")
+    save_checkpoint(tmp_path / "best.pt", {}, kind="test")
+    write_dir_atomic(tmp_path / f"{DUMP_PREFIX}1000-0a1b", lambda tmp: None)
+    for target, name in zip(["latest", "best", "dump"], renamed, strict=True):
+        assert fnmatch.fnmatch(name, WRITES[target][0]), f"a kill {WRITES[target][1]} polls for a name never made"
 
 
 def _run_dir(path, loss_steps):

@@ -1,11 +1,13 @@
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import torch
+from durable import durable, record_fsyncs
 from smoke import smoke
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
@@ -17,6 +19,7 @@ from torchrl_vaenav.models import ConvVAE, model_spec
 from torchrl_vaenav.run_logs import read_scalars
 from torchrl_vaenav.training import Trainer, buffer_keys, make_env, train
 from torchrl_vaenav.training.buffer import refresh_states, stored
+from torchrl_vaenav.training.td3 import MAX_SKIPPED_IN_A_ROW
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -264,8 +267,10 @@ def test_a_diverged_run_stops_and_keeps_its_last_good_checkpoint(tmp_path, monke
     cfg.collector.total_frames = 200
     train(cfg)
     latest = Path(cfg.output_dir) / "latest.pt"
-    resumed = dataclasses.replace(cfg, resume=True)
+    # no scheduled checkpoint while it diverges: what is on disk when it stops is what was there before
+    resumed = dataclasses.replace(cfg, resume=True, checkpoint_every=100_000)
     resumed.collector = dataclasses.replace(cfg.collector, total_frames=5000)
+    on_disk = {name: (latest.parent / name).read_bytes() for name in ("latest.pt", "previous.pt")}
     trainer = Trainer(resumed)
     nan = torch.tensor(float("nan"), requires_grad=True)
     monkeypatch.setattr(trainer.loss, "value_loss", lambda td: (nan * 1.0, {}))
@@ -274,10 +279,86 @@ def test_a_diverged_run_stops_and_keeps_its_last_good_checkpoint(tmp_path, monke
             trainer.run()
     finally:
         trainer.close()
-    assert trainer.counters.td3_skipped == 50
-    # skipped updates leave the weights as they were: the checkpoint on disk is still a good one
+    assert trainer.counters.td3_skipped == 50 and trainer.counters.frames > 200
+    # the run stopped without writing: latest.pt and previous.pt are the good ones it resumed from, byte for byte
+    for name, data in on_disk.items():
+        assert (latest.parent / name).read_bytes() == data, f"{name} was rewritten when the run diverged"
     data = load_checkpoint(latest, kind=CHECKPOINT_KIND)
     assert all(torch.isfinite(v).all() for v in data["actor"].values() if v.is_floating_point())
+
+
+def _critic_state(trainer) -> list[torch.Tensor]:
+    opt = trainer.optimizers["critic"]
+    params = [p.detach().clone() for group in opt.param_groups for p in group["params"]]
+    return params + [v.clone() for state in opt.state.values() for v in state.values() if torch.is_tensor(v)]
+
+
+def test_a_non_finite_gradient_of_a_finite_loss_is_skipped(tmp_path):
+    trainer = Trainer(smoke(tmp_path, "single", **{"eval.final_flights": 0, "eval.every_frames": 100_000}))
+    try:
+        trainer.run()  # fills the buffer; the optimizers hold their Adam moments
+        param = trainer.optimizers["critic"].param_groups[0]["params"][0]
+        param.register_hook(lambda grad: torch.full_like(grad, float("inf")))  # the loss itself stays finite
+        before, skipped = _critic_state(trainer), trainer.counters.td3_skipped
+        out = trainer._td3_update()
+        assert torch.isfinite(out["loss_qvalue"]) and trainer.counters.td3_skipped == skipped + 1
+        for was, now in zip(before, _critic_state(trainer), strict=True):
+            assert torch.equal(was, now), "the critic's weights and Adam moments did not take the inf step"
+        assert all(p.grad is None or not p.grad.any() for p in trainer.optimizers["critic"].param_groups[0]["params"])
+        with pytest.raises(FloatingPointError, match="TD3 loss or its gradient was not finite for 50 updates in a row"):
+            for _ in range(MAX_SKIPPED_IN_A_ROW):
+                trainer._td3_update()
+    finally:
+        trainer.close()
+
+
+def test_a_non_finite_optimizer_state_is_never_saved(tmp_path):
+    trainer = Trainer(smoke(tmp_path, "single", **{"eval.final_flights": 0, "eval.every_frames": 100_000}))
+    try:
+        trainer.run()
+        latest = Path(trainer.out) / "latest.pt"
+        before = latest.read_bytes()
+        (state, *_) = trainer.optimizers["critic"].state.values()
+        state["exp_avg_sq"].view(-1)[0] = float("inf")  # an Adam moment that overflowed; the weights are finite
+        with pytest.raises(
+            FloatingPointError, match=r"critic_opt state 'exp_avg_sq' of parameter 0 is not finite at 300 frames"
+        ):
+            trainer.save()
+        assert latest.read_bytes() == before
+    finally:
+        trainer.close()
+
+
+def test_keep_previous_without_hard_links_copies_durably(tmp_path, monkeypatch):
+    from torchrl_vaenav.training.td3 import _keep_previous
+
+    def no_links(src, dst):
+        raise OSError("hard links are not supported here")
+
+    monkeypatch.setattr(os, "link", no_links)
+    latest, previous = tmp_path / "latest.pt", tmp_path / "previous.pt"
+    latest.write_bytes(b"checkpoint")
+    flushed = record_fsyncs(monkeypatch)
+    _keep_previous(latest, previous)
+    assert previous.read_bytes() == b"checkpoint" and durable(previous, flushed)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["latest.pt", "previous.pt"]
+
+
+def _strict_json(text: str):
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_summary_json_is_valid_json_before_any_evaluation(tmp_path):
+    trainer = Trainer(smoke(tmp_path, "single"))
+    try:
+        trainer._finish(interrupted=True)  # stopped before its first evaluation: no best score yet
+    finally:
+        trainer.close()
+    summary = _strict_json((Path(trainer.out) / "summary.json").read_text())
+    assert summary["counters"]["best_eval"] is None and summary["interrupted"] is True
 
 
 def test_non_finite_weights_are_never_saved(tmp_path):
@@ -386,3 +467,31 @@ def test_concurrent_vae_updates_wait_only_for_a_warm_up(tmp_path, monkeypatch, w
     assert len(threads) >= 2 and result.counters.vae_updates > warmup
     lane = [name.startswith("vae-updates") for name in threads]
     assert lane == [warmup == 0] + [True] * (len(threads) - 1), threads
+
+
+def test_train_recipe_writes_valid_json_before_any_evaluation(tmp_path, monkeypatch):
+    """result.json of a run that finished without an evaluation: ``best_eval`` is null, not ``-Infinity``."""
+    import inspect
+
+    from hydra import compose, initialize_config_dir
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    from torchrl_vaenav.training.td3 import Counters, Timing, TrainResult
+
+    sys.path.insert(0, str(ROOT / "recipes"))
+    try:
+        import train as recipe
+    finally:
+        sys.path.pop(0)
+    out = tmp_path / "run"
+    finished = TrainResult(out, Counters(frames=400), Timing(), None, None)
+    monkeypatch.setattr(recipe, "train", lambda cfg: finished)
+    with initialize_config_dir(str(ROOT / "recipes" / "config"), version_base="1.3"):
+        cfg = compose("train", overrides=["preset=smoke", f"output_dir={out}"], return_hydra_config=True)
+    HydraConfig.instance().set_config(cfg)  # what @hydra.main does: ${hydra:...} resolves
+    with open_dict(cfg):
+        del cfg["hydra"]
+    inspect.unwrap(recipe.main)(cfg)  # the recipe's main, without Hydra's command-line wrapper
+    result = _strict_json((out / "result.json").read_text())
+    assert result["counters"]["best_eval"] is None and result["counters"]["frames"] == 400

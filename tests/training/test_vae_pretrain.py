@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from durable import durable, inode, record_fsyncs
 from tensordict import TensorDict
 
 from torchrl_vaenav import keys
@@ -144,3 +145,20 @@ def test_fit_vae_splits_frames_over_layouts():
     frames = recipe._split_over_layouts(collect, 7, ["random", "train", "shuffled"], seed=3)
     assert calls == [(3, "random", 3), (2, "train", 3), (2, "shuffled", 3)]
     assert frames["layout"].tolist() == [1, 1, 1, 2, 2, 3, 3]
+
+
+def test_fit_vae_recipe_writes_its_outputs_atomically_and_durably(frames, tmp_path, monkeypatch):
+    spec = importlib.util.spec_from_file_location("fit_vae_recipe", ROOT / "recipes" / "fit_vae.py")
+    recipe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recipe)
+    monkeypatch.setattr(recipe, "_split_over_layouts", lambda collect, n, layouts, *, seed: frames[:n])
+    outputs = ("vae.pt", "depth_by_obstacle.png", "depth_by_obstacle.md", "losses.csv")
+    for name in outputs:  # a run before this one's: each is replaced by a rename, never rewritten in place
+        (tmp_path / name).write_text("old")
+    before = {name: inode(tmp_path / name) for name in outputs}
+    flushed = record_fsyncs(monkeypatch)
+    assert recipe.main(["--frames", "32", "--updates", "1", "--batch-size", "8", "--out", str(tmp_path)]) == 0
+    for name in outputs:
+        assert inode(tmp_path / name) != before[name] and durable(tmp_path / name, flushed), name
+    assert (tmp_path / "losses.csv").read_text().splitlines()[0] == "update,loss,depth_error_m"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(outputs), "no temporary file is left behind"

@@ -61,8 +61,11 @@ def _is(value, kind) -> bool:
 
 
 def records_to_json(results: dict[str, list[FlightRecord]]) -> str:
-    """``{policy: [records]}`` as JSON (plain lists and numbers)."""
-    return json.dumps({name: [asdict(r) for r in records] for name, records in results.items()}, indent=1)
+    """``{policy: [records]}`` as JSON (plain lists and numbers; a NaN or an infinity, which JSON has not, raises
+    ValueError)."""
+    return json.dumps(
+        {name: [asdict(r) for r in records] for name, records in results.items()}, indent=1, allow_nan=False
+    )
 
 
 def records_from_json(text: str, *, source: str = "records") -> dict[str, list[FlightRecord]]:

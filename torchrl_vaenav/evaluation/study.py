@@ -10,6 +10,7 @@ obstacle); :func:`write_report` reads only those copies.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import warnings
 from collections import defaultdict
@@ -20,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from torchrl_vaenav import hardware
-from torchrl_vaenav.checkpoint import atomic_write, write_text_atomic
+from torchrl_vaenav.checkpoint import atomic_write, write_json_atomic
 from torchrl_vaenav.evaluation.figures import depth_avoidance_figure
 from torchrl_vaenav.evaluation.metrics import mean_over_corridors, success_rate, summarise
 from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json
@@ -102,9 +103,15 @@ def collect_run(run: str | Path, dest: str | Path, *, depth_frames=None) -> Path
     summary = dest / "summary.json"
     if summary.is_file():
         data = _read_json(dest, "summary.json")
-        if "hardware" not in data:  # runs made before summaries named their machine
+        stale = "hardware" not in data  # runs made before summaries named their machine
+        if stale:
             data["hardware"] = {**hardware.describe(), "note": "recorded when the run was collected"}
-            write_text_atomic(summary, json.dumps(data, indent=2))
+        counters = data.get("counters")
+        best = counters.get("best_eval") if isinstance(counters, dict) else None
+        if isinstance(best, float) and not math.isfinite(best):  # -Infinity, as runs wrote it before it was null
+            counters["best_eval"], stale = None, True
+        if stale:
+            write_json_atomic(summary, data)
     if (run / "csv" / "scalars").is_dir():
         shutil.copytree(run / "csv" / "scalars", dest / "scalars", dirs_exist_ok=True)
     for folder in EVAL_FOLDERS:
@@ -121,7 +128,7 @@ def collect_run(run: str | Path, dest: str | Path, *, depth_frames=None) -> Path
         agent = load_agent(checkpoint)
         if agent.vae is not None:
             errors = depth_error_by_obstacle(agent.vae.eval(), depth_frames)
-            write_text_atomic(dest / "depth_by_obstacle.json", json.dumps(errors, indent=2))
+            write_json_atomic(dest / "depth_by_obstacle.json", errors)
     return dest
 
 

@@ -21,7 +21,6 @@ import contextlib
 import functools
 import json
 import math
-import os
 import shutil
 import sys
 import time
@@ -38,7 +37,15 @@ from tqdm.auto import tqdm
 
 from torchrl_vaenav import hardware, keys
 from torchrl_vaenav.agent_io import CHECKPOINT_KIND
-from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, load_vae, save_checkpoint, write_text_atomic
+from torchrl_vaenav.checkpoint import (
+    CheckpointError,
+    link_atomic,
+    load_checkpoint,
+    load_vae,
+    save_checkpoint,
+    write_json_atomic,
+    write_text_atomic,
+)
 from torchrl_vaenav.config import TrainConfig, resolve_device, validate
 from torchrl_vaenav.envs.factory import EPISODE_REWARD, make_base_env, make_env, make_state_transforms
 from torchrl_vaenav.evaluation import fly_policy, summarise
@@ -46,7 +53,7 @@ from torchrl_vaenav.evaluation.figures import obstacle_counts, obstacle_progress
 from torchrl_vaenav.evaluation.records import records_to_json
 from torchrl_vaenav.models import ConvVAE, ModelSpec, make_agent, make_exploration, model_spec
 from torchrl_vaenav.objectives import CompiledTD3Loss, VAELoss
-from torchrl_vaenav.run_logs import RunLogger
+from torchrl_vaenav.run_logs import RunLogger, counters_record
 from torchrl_vaenav.training import buffer as rb
 from torchrl_vaenav.training.buffer import DUMP_PREFIX, WORKER, loss_keys, refresh_states, sample_entries
 from torchrl_vaenav.training.collection import WorkerCollection
@@ -517,25 +524,33 @@ class Trainer:
         q_loss, _ = self.loss.value_loss(sample)
         out = {"loss_qvalue": q_loss.detach()}
         self.counters.td3_updates += 1
-        if not self._finite("td3", q_loss):
+        # a non-finite loss or gradient is skipped and counted (_step), as in _vae_update: a step on it would
+        # turn the weights, or first the Adam moments, into NaN or inf
+        if not self._step("td3", self.optimizers["critic"], q_loss):
             return out
-        self._step(self.optimizers["critic"], q_loss)
         if self.counters.td3_updates % POLICY_DELAY == 0:
             a_loss, _ = self.loss.actor_loss(sample)
             out["loss_actor"] = a_loss.detach()
-            if self._finite("td3", a_loss):
-                self._step(self.optimizers["actor"], a_loss)
+            if self._step("td3", self.optimizers["actor"], a_loss):
                 self.target.step()
         return out
 
-    @staticmethod
-    def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    def _step(self, part: str, optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> bool:
+        """Back-propagate ``loss`` and step ``optimizer`` if the loss and every gradient are finite; else clear
+        the gradients and count the update as skipped (:meth:`_finite`). Whether it stepped."""
         optimizer.zero_grad()
         loss.backward()
+        grads = [p.grad for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
+        # the largest |gradient|: NaN or inf exactly when a gradient holds one (a 2-norm can overflow finite ones)
+        if not self._finite(part, loss, torch.nn.utils.get_total_norm(grads, norm_type=math.inf)):
+            optimizer.zero_grad()
+            return False
         optimizer.step()
+        return True
 
     def _finite(self, part: str, *values: torch.Tensor) -> bool:
-        """Whether every value is finite; counts a skipped update and stops a run that keeps diverging."""
+        """Whether every value (a loss, a gradient norm) is finite; counts a skipped update and stops a run that
+        keeps diverging."""
         if all(bool(torch.isfinite(v)) for v in values):
             self._skipped_in_a_row[part] = 0
             return True
@@ -824,7 +839,7 @@ class Trainer:
         slots = len(self.env.base_env.sim.layout.obstacles)
         passed = self.history["flight_passed"]
         summary = {
-            "counters": vars(self.counters),
+            "counters": counters_record(self.counters),  # best_eval: null while no evaluation scored
             "timing": vars(self.timing),
             # training flights per obstacle slot (1..9): how many got to it, how many passed it
             "training_flights_by_obstacle": obstacle_counts(passed, slots=slots),
@@ -832,7 +847,7 @@ class Trainer:
             "interrupted": interrupted,
             "hardware": hardware.describe(),
         }
-        write_text_atomic(self.out / "summary.json", json.dumps(summary, indent=2, default=str))
+        write_json_atomic(self.out / "summary.json", summary, default=str)
         if passed:
             obstacle_progress(passed, self.out / "training_obstacles.png", slots=slots)
         self.logger.close()
@@ -881,6 +896,8 @@ def _prepare_output_dir(out: Path, *, resume: bool) -> Path:
 
 
 def _check_finite(payload: dict, frames: int) -> None:
+    """Refuse a checkpoint whose weights or optimizer state (an Adam moment, which a resumed run would step
+    with) hold a NaN or an inf."""
     for part in ("actor", "loss", "vae"):
         for name, value in payload.get(part, {}).items():
             if torch.is_tensor(value) and value.is_floating_point() and not bool(torch.isfinite(value).all()):
@@ -888,17 +905,20 @@ def _check_finite(payload: dict, frames: int) -> None:
                     f"{part} weight {name!r} is not finite at {frames} frames: the run diverged; the last good "
                     "checkpoint is kept (check optim.* and vae.*)"
                 )
+    for part in ("actor_opt", "critic_opt", "vae_opt"):
+        for index, state in payload.get(part, {}).get("state", {}).items():
+            for name, value in state.items():
+                if torch.is_tensor(value) and value.is_floating_point() and not bool(torch.isfinite(value).all()):
+                    raise FloatingPointError(
+                        f"{part} state {name!r} of parameter {index} is not finite at {frames} frames: the run "
+                        "diverged; the last good checkpoint is kept (check optim.* and vae.*)"
+                    )
 
 
 def _keep_previous(latest: Path, previous: Path) -> None:
-    """Make ``previous`` the file ``latest`` is now (a hard link, swapped in atomically)."""
-    tmp = previous.with_name(f".{previous.name}.link.tmp")
-    tmp.unlink(missing_ok=True)
-    try:
-        os.link(latest, tmp)
-    except OSError:  # a file system without hard links: copy
-        tmp.write_bytes(latest.read_bytes())
-    os.replace(tmp, previous)
+    """Make ``previous`` the file ``latest`` is now (a hard link swapped in atomically, the folder fsynced; a
+    durable copy where the file system has no hard links)."""
+    link_atomic(latest, previous)
 
 
 def _log_flight_video(trainer: Trainer, out: Path) -> Path:
