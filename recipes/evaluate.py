@@ -1,13 +1,14 @@
 """Fly trained checkpoints (and the scripted reference policy) on a layout; write the paper's tables.
 
-    python recipes/evaluate.py runs/train__stm__0/best.pt runs/train__single__0/best.pt --reference \
+    python recipes/evaluate.py runs/paper__stm__0/best.pt runs/paper__single__0/best.pt --reference \
         --layout rearranged --flights 100 --out results/eval
 
 Writes ``<out>/<layout>.md`` and ``<out>/<layout>.csv``: per obstacle, times avoided and avoidance rate;
-then average distance and average avoidance rate (Equation 2) with 95% intervals over flights, policies side
-by side, and the side collisions (Table 10). ``<out>/<layout>.records.json`` keeps every flight's record
-(for intervals over seeds: ``recipes/report.py``), and ``<out>/<layout>.ends.png`` shows where the failed
-flights ended in the corridor's cross-section, beside the obstacle they were flying at. Layouts: train,
+then the finish share (flights that pass every obstacle), average distance and average avoidance rate
+(Equation 2) with 95% intervals over flights, policies side by side, and the side collisions (Table 10).
+``<out>/<layout>.records.json`` keeps every flight's record (for intervals over seeds: ``recipes/report.py``),
+and ``<out>/<layout>.ends.png`` shows where the failed flights ended in the corridor's cross-section, beside
+the obstacle they were flying at. Layouts: train,
 rearranged, random (with --layout-seed), or an explicit order such as 7-5-8.
 """
 
@@ -17,16 +18,11 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from torchrl_vaenav.agent_io import load_agent
-from torchrl_vaenav.checkpoint import write_text_atomic
-from torchrl_vaenav.config import error_line
-from torchrl_vaenav.evaluation import fly_policy, fly_reference
-from torchrl_vaenav.evaluation.compare import comparison_markdown, write_comparison_csv
-from torchrl_vaenav.evaluation.figures import flight_ends_figure
-from torchrl_vaenav.evaluation.records import records_to_json
-from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, make_layout, parse_order
+from torchrl_vaenav.config import TEST_SEED, error_line
+from torchrl_vaenav.evaluation import flight_summary_line, fly_policy, fly_reference, summarise
+from torchrl_vaenav.evaluation.plan import policy_name, write_corridor
+from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, parse_order
 
 
 def _check(args) -> tuple:
@@ -59,7 +55,9 @@ def main(argv: list[str] | None = None) -> int:
         "--layout-seed", type=int, default=None, help="for --layout random or shuffled: the corridor's seed"
     )
     parser.add_argument("--flights", type=int, default=100, help="test flights per policy")
-    parser.add_argument("--seed", type=int, default=20_000, help="seed of the first flight's start jitter")
+    parser.add_argument(
+        "--seed", type=int, default=TEST_SEED, help="seed of the first flight's start jitter (the test flights' seeds)"
+    )
     parser.add_argument("--out", type=Path, default=Path("results/eval"))
     args = parser.parse_args(argv)
     try:
@@ -67,28 +65,20 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:  # bad values and checkpoints (CheckpointError): one line, before any flight
         print(f"error: {error_line(err)}", file=sys.stderr)
         return 2
-    seeds = range(args.seed, args.seed + args.flights)
+    seeds = list(range(args.seed, args.seed + args.flights))
+    stem = args.layout if args.layout_seed is None else f"{args.layout}-{args.layout_seed}"
     results = {}
     if args.reference:
         results["reference (scripted)"] = fly_reference(layout, seeds, layout_seed=args.layout_seed)
     for path, agent in agents:
+        name = policy_name(agent, path)
         env = agent.make_env(seed=args.seed, layout=layout, layout_seed=args.layout_seed)
-        name = f"{agent.config.model.name} ({path.parent.name}/{path.name}, {agent.frames} frames)"
         results[name] = fly_policy(env, agent.actor, seeds, desc=name)
         env.close()
-    args.out.mkdir(parents=True, exist_ok=True)
-    stem = args.layout if args.layout_seed is None else f"{args.layout}-{args.layout_seed}"
-    table = comparison_markdown(results, title=f"{stem} layout")
-    write_text_atomic(args.out / f"{stem}.md", table)
-    write_comparison_csv(results, args.out / f"{stem}.csv")
-    write_text_atomic(args.out / f"{stem}.records.json", records_to_json(results))
-    wrote = ".md, .csv and .records.json"
-    if any(not r.success for records in results.values() for r in records):
-        rng = None if args.layout_seed is None else np.random.default_rng(args.layout_seed)
-        flight_ends_figure(results, args.out / f"{stem}.ends.png", layout=make_layout(layout, rng))
-        wrote = ".md, .csv, .records.json and .ends.png"
-    print(table)
-    print(f"wrote {args.out / stem}{wrote}")
+    print(write_corridor(results, args.out, stem))
+    for name, records in results.items():
+        print(flight_summary_line(summarise(records, len(records[0].layout)), title=name))
+    print(f"wrote {args.out / stem}.md, .csv and .records.json (and .ends.png when a flight failed)")
     return 0
 
 

@@ -1,7 +1,7 @@
 """Export a trained checkpoint's perception and policy (encoder, state construction, actor) to ONNX and
 with ``torch.export``, then check both against the checkpoint on random frames.
 
-    python recipes/export.py runs/train__stm__0/best.pt --out exported/stm
+    python recipes/export.py runs/paper__stm__0/best.pt --out exported/stm
     # -> exported/stm.onnx and exported/stm.pt2, flown by torchrl_vaenav.deploy.Pilot
 """
 

@@ -2,7 +2,7 @@
 the VAE's depth and the true depth (colour bar in metres), a chase view and the track from above and aside.
 
 python recipes/fly_video.py artifacts/stm_quick/agent.pt --out flight.gif --mp4 flight.mp4
-python recipes/fly_video.py runs/train__stm__0/best.pt --layout rearranged --seed 20000 --out flight.gif
+python recipes/fly_video.py runs/paper__stm__0/best.pt --layout rearranged --seed 20000 --out flight.gif
 
 --mp4 needs the video extra (pip install "torchrl_vaenav[video]": imageio and imageio-ffmpeg).
 """

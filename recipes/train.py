@@ -2,6 +2,7 @@
 
     python recipes/train.py                        # the default stm model at the default budget
     python recipes/train.py model=single preset=quick
+    python recipes/train.py recipe=spread speed=fast   # the main job: a pilot that finishes the train corridor
     python recipes/train.py -m model=single,continuous,stm seed=0,1,2   # a sweep (Hydra multirun)
     python recipes/train.py -m optim.actor_lr=1e-3,3e-4                  # one run folder per job
     python recipes/train.py output_dir=runs/stm resume=true             # continue runs/stm/latest.pt (if any)
@@ -12,7 +13,12 @@ defaults are :class:`torchrl_vaenav.config.TrainConfig`, registered below as Hyd
 (``train_schema``); ``recipes/config`` holds only the wiring: the defaults list, the run folder, the
 model and preset choices.
 
-A single run writes to ``runs/<layout>__<model>__<seed>``. In a multirun each job appends its other
+A recipe (``recipe=<name>``: ``recipes/config/recipe/<name>.yaml``) sets what is trained and how it is judged:
+its plan's test flights run after training (:func:`torchrl_vaenav.evaluation.plan.fly_plan`). With
+``resume=true`` a finished run (``result.json``) is not trained again; the test flights it lacks are flown.
+``python -m torchrl_vaenav study recipe=<name> seeds=0,1,2`` drives a recipe's runs over seeds.
+
+A single run writes to ``runs/<recipe>__<model>__<seed>``. In a multirun each job appends its other
 overrides (Hydra's ``job.override_dirname``, less the keys already in the name and those that do not
 change the run), so ``-m optim.actor_lr=1e-3,3e-4`` gives two folders; its wandb runs share the group
 named by the sweep's directory unless ``logger.group`` is set.
@@ -26,11 +32,13 @@ from pathlib import Path
 
 import hydra
 from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_vaenav.checkpoint import CheckpointError, write_json_atomic
+from torchrl_vaenav.checkpoint import CheckpointError, write_json_atomic, write_text_atomic
 from torchrl_vaenav.config import TrainConfig, error_line, validate
+from torchrl_vaenav.evaluation.plan import fly_plan
 from torchrl_vaenav.evaluation.tables import flight_summary_line
 from torchrl_vaenav.run_logs import counters_record
 from torchrl_vaenav.training import train
@@ -50,12 +58,27 @@ def sweep_group(mode: RunMode | None, sweep_dir: str) -> str | None:
     return str(sweep_dir) if mode == RunMode.MULTIRUN else None
 
 
+ERROR_FILE = "error.txt"  # a failed multirun job's one line, for the study driver
+VAE_FOLDER = Path(__file__).resolve().parent / "vae"  # the recipes' frozen VAEs (recipes/vae/<name>.pt)
+
+
+def recipe_vae(name: str) -> str:
+    """``${vaenav_vae:<name>}`` in a recipe: the path of the frozen VAE ``recipes/vae/<name>.pt``, in a source
+    checkout and in an installed package alike (the wheel ships the folder as ``torchrl_vaenav/recipes/vae``)."""
+    path = VAE_FOLDER / f"{name}.pt"
+    if not path.is_file():
+        shipped = sorted(p.stem for p in VAE_FOLDER.glob("*.pt"))
+        raise ValueError(f"vaenav_vae: no frozen VAE {name!r} in {VAE_FOLDER}; accepted: {shipped}")
+    return str(path)
+
+
 def register_schema() -> None:
     """The typed schema (``train_schema``, which train.yaml's defaults list starts from, so a wrong type or an
     unknown field fails at composition and ``--help`` shows every field) and the resolvers train.yaml uses."""
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
     OmegaConf.register_new_resolver("vaenav_job_suffix", job_suffix, replace=True)
     OmegaConf.register_new_resolver("vaenav_sweep_group", sweep_group, replace=True)
+    OmegaConf.register_new_resolver("vaenav_vae", recipe_vae, replace=True)
 
 
 def with_schema(task):
@@ -81,19 +104,52 @@ def to_config(cfg: DictConfig) -> TrainConfig:
     return validate(OmegaConf.to_object(merged))
 
 
+def in_multirun() -> bool:
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def record_error(config: TrainConfig | None, message: str) -> None:
+    """In a multirun (the study driver's lanes), a failed job's one line goes to its run's ``error.txt``."""
+    if config is not None and in_multirun():
+        Path(config.output_dir).mkdir(parents=True, exist_ok=True)
+        write_text_atomic(Path(config.output_dir) / ERROR_FILE, message + "\n")
+
+
+def fail(config: TrainConfig | None, message: str) -> None:
+    """One line on stderr, then exit 2; in a multirun an exception instead, which ends this job only (Hydra's
+    sweep runs the other jobs and reports it at the end)."""
+    print(f"error: {message}", file=sys.stderr)
+    record_error(config, message)
+    if in_multirun():
+        raise RuntimeError(message)
+    sys.exit(2)
+
+
+def fly_finished(config: TrainConfig) -> None:
+    """A finished run (``result.json``) resumed: no training; fly the test flights its plan lacks."""
+    out = Path(config.output_dir)
+    print(f"{out}: finished already (result.json); flying the test flights it lacks")
+    if config.eval.final_flights:
+        fly_plan(out, config.plan, flights=config.eval.final_flights, progress=config.progress, say=print)
+
+
 @hydra.main(config_path="config", config_name="train", version_base="1.3")
 @with_schema
 def main(cfg: DictConfig) -> None:
+    config = None
     try:
         config = to_config(cfg)
-    except Exception as err:  # omegaconf's type errors and validate's ValueError: one line, before training
-        print(f"error: {error_line(err)}", file=sys.stderr)
-        sys.exit(2)
-    try:
+        (Path(config.output_dir) / ERROR_FILE).unlink(missing_ok=True)
+        if config.resume and (Path(config.output_dir) / "result.json").is_file():
+            return fly_finished(config)
         result = train(config)
     except (FileExistsError, CheckpointError, FloatingPointError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+        fail(config, str(err))
+    except Exception as err:  # before training: omegaconf's type errors and validate's ValueError, one line
+        if config is not None:  # during training: the traceback, and the job's error.txt in a multirun
+            record_error(config, f"{type(err).__name__}: {error_line(err)}")
+            raise
+        fail(None, error_line(err))
     c, t = result.counters, result.timing
     print(
         f"\n{config.model.name}: {c.frames} env frames, {c.flights} flights, {c.td3_updates} TD3 updates, "
@@ -104,11 +160,11 @@ def main(cfg: DictConfig) -> None:
         f"time: collect {t.collect:.0f} s, TD3 {t.td3:.0f} s, VAE {t.vae:.0f} s, refresh {t.refresh:.0f} s, "
         f"eval {t.eval:.0f} s, checkpoints {t.checkpoint:.0f} s"
     )
-    if result.last_eval is not None and not result.interrupted:
-        print(flight_summary_line(result.last_eval, title=f"final evaluation ({result.last_eval['flights']} flights)"))
+    for stem, summary in (result.test or {}).items():
+        print(flight_summary_line(summary, title=f"test flights of {config.plan.checkpoint}.pt on {stem}"))
     print(f"run directory: {Path(config.output_dir).resolve()}")
     print(result.disk_line())
-    if result.interrupted:  # scripts/study.sh takes a result.json as "this run is finished": none here
+    if result.interrupted:  # the study driver takes a result.json as "this run is finished": none here
         return
     # written last and atomically
     write_json_atomic(  # counters.best_eval: null while no evaluation scored

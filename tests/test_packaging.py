@@ -25,10 +25,10 @@ def _run(*args, code=None, cwd=ROOT) -> subprocess.CompletedProcess:
 def test_module_help_lists_the_commands(tmp_path):
     out = _run("--help", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
-    assert "usage: python -m torchrl_vaenav {train,evaluate,export,report}" in out.stdout
+    assert "usage: python -m torchrl_vaenav {train,study,evaluate,export,report}" in out.stdout
     out = _run("fly", cwd=tmp_path)
     assert out.returncode == 2
-    assert "unknown command 'fly'; accepted: ['train', 'evaluate', 'export', 'report']" in out.stderr
+    assert "unknown command 'fly'; accepted: ['train', 'study', 'evaluate', 'export', 'report']" in out.stderr
 
 
 def test_module_runs_the_recipes(tmp_path):
@@ -64,8 +64,16 @@ def test_packaging_metadata():
         for p in [ROOT / "recipes/config", *(ROOT / "recipes/config").iterdir()]
         if p.is_dir()
     )
-    assert sorted(setuptools["packages"]) == sorted([*folders, "torchrl_vaenav.recipes", *configs])
+    vae = "torchrl_vaenav.recipes.vae"  # the recipes' frozen VAEs, found by the ${vaenav_vae:<name>} resolver
+    assert sorted(setuptools["packages"]) == sorted([*folders, "torchrl_vaenav.recipes", *configs, vae])
     assert all(setuptools["package-data"][c] == ["*.yaml"] for c in configs)
+    assert "*.pt" in setuptools["package-data"][vae] and list((ROOT / "recipes" / "vae").glob("*.pt"))
+    # one console script per command of `python -m torchrl_vaenav`, each a function of its __main__
+    import torchrl_vaenav.__main__ as cli
+
+    scripts = project["project"]["scripts"]
+    assert scripts == {f"vaenav-{c}": f"torchrl_vaenav.__main__:{c}" for c in cli.COMMANDS}
+    assert all(callable(getattr(cli, c)) for c in cli.COMMANDS)
     assert setuptools["package-dir"] == {"torchrl_vaenav.recipes": "recipes"}
     assert "py.typed" in setuptools["package-data"]["torchrl_vaenav"] and (ROOT / "torchrl_vaenav/py.typed").is_file()
     extras = project["project"]["optional-dependencies"]
@@ -82,3 +90,23 @@ def test_packaging_metadata():
     paper = citation["preferred-citation"]
     assert paper["journal"] == "Connection Science" and paper["number"] == "2183828" and paper["year"] == 2023
     assert "MIT License" in (ROOT / "LICENSE").read_text() and "## 0.1.0" in (ROOT / "CHANGELOG.md").read_text()
+
+
+def test_the_wheel_ships_the_recipes_their_configs_and_frozen_vaes(tmp_path):
+    """An installed package can train every recipe: the wheel holds each recipe config and each frozen VAE."""
+    import zipfile
+
+    out = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation", "-q", "-w", tmp_path],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    (wheel,) = tmp_path.glob("torchrl_vaenav-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for path in [*(ROOT / "recipes" / "config").rglob("*.yaml"), *(ROOT / "recipes" / "vae").glob("*.pt")]:
+        assert f"torchrl_vaenav/recipes/{path.relative_to(ROOT / 'recipes').as_posix()}" in names, path
+    assert "torchrl_vaenav/recipes/study.py" in names and "torchrl_vaenav/study.py" in names
+    entry_points = next(n for n in names if n.endswith("entry_points.txt"))
+    assert "vaenav-study = torchrl_vaenav.__main__:study" in zipfile.ZipFile(wheel).read(entry_points).decode()

@@ -11,7 +11,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
-from torchrl_vaenav.config import TrainConfig, error_line, validate
+from torchrl_vaenav.config import TrainConfig, corridor_of, error_line, parse_bar, validate
 
 ROOT = Path(__file__).resolve().parents[1]
 NAN, INF = math.nan, math.inf
@@ -128,6 +128,20 @@ BAD = [  # (field, value, message)
     ("checkpoint_every", 0, f"checkpoint_every {INTEGER} > 0"),
     ("progress", 1, r"progress must be true or false, got 1"),
     ("device", "tpu", r"device: unknown 'tpu'; accepted: 'auto', 'cpu', 'cuda', 'cuda:N'"),
+    ("plan.recipe", "", r"plan\.recipe must be a non-empty string, got ''"),
+    ("plan.checkpoint", "final", r"plan\.checkpoint: unknown 'final'; accepted: \['latest', 'best'\]"),
+    ("plan.corridors", [], r"plan\.corridors must be a non-empty list of test corridors"),
+    ("plan.corridors", ["random"], r"plan\.corridors: test corridor 'random' is drawn anew at every flight"),
+    ("plan.corridors", ["random-x"], r"plan\.corridors: unknown test corridor 'random-x'.*accepted: train"),
+    ("plan.corridors", ["train", "train"], r"plan\.corridors names a corridor twice"),
+    ("plan.seed", -1, f"plan.seed {SEED}, got -1"),
+    ("plan.seeds", 0, f"plan.seeds {INTEGER} > 0, got 0"),
+    ("plan.bars", ["train.finish > 0.9"], r"plan\.bars: cannot read 'train\.finish > 0\.9'; accepted: '<family>"),
+    ("plan.bars", ["train.speed >= 1"], r"plan\.bars \('train\.speed >= 1': metric\): unknown 'speed'"),
+    ("plan.bars", ["train.finish >= 1.5"], r"plan\.bars: train\.finish is a share in \[0, 1\], got 1\.5"),
+    ("plan.bars", ["random.finish >= 0.8"], r"plan\.bars: random holds on held-out random corridors; add random-<N>"),
+    ("plan.bars", ["train.eq2 >= 0.9", "train.eq2 >= 0.8"], r"plan\.bars states train\.eq2 twice"),
+    ("plan.departures", [""], r"plan\.departures must be a list of non-empty strings"),
 ]
 
 
@@ -198,9 +212,46 @@ def to_config(*overrides) -> TrainConfig:
         return hydra_to_config(cfg)
 
 
+RECIPES = sorted(p.stem for p in (ROOT / "recipes" / "config" / "recipe").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("recipe", RECIPES)
+def test_every_recipe_composes_validates_and_names_itself(recipe):
+    cfg = to_config(f"recipe={recipe}")
+    assert cfg.plan.recipe == recipe and cfg.output_dir == f"runs/{recipe}__{cfg.model.name}__0"
+    assert cfg.plan.bars, f"recipe {recipe} declares no bars"
+
+
+def test_a_recipe_inherits_through_its_defaults_list_and_replaces_the_bars():
+    paper, frozen, spread = (to_config(f"recipe={r}") for r in ("paper", "frozen", "spread"))
+    assert paper == validate(dataclasses.replace(TrainConfig(), output_dir=paper.output_dir, plan=paper.plan))
+    # spread is frozen (its defaults list) plus spread starts; its own bars replace frozen's
+    assert (spread.vae.train, spread.vae.init, spread.optim.n_steps) == (False, frozen.vae.init, 3)
+    assert spread.env.start_spread == 0.5 and frozen.env.start_spread == 0.0
+    assert not any(bar.startswith("rearranged") for bar in spread.plan.bars)
+    assert Path(frozen.vae.init).is_file() and Path(frozen.vae.init).parent == ROOT / "recipes" / "vae"
+
+
+def test_an_unknown_frozen_vae_is_refused_with_the_shipped_ones():
+    with pytest.raises(Exception, match=r"no frozen VAE 'nope'.*accepted: \['bothnear4', 'near4', 'spread'\]"):
+        to_config("recipe=frozen", "vae.init=${vaenav_vae:nope}")
+
+
+@pytest.mark.parametrize(
+    ("stem", "parsed"),
+    [("train", ("train", None)), ("random-1001", ("random", 1001)), ("7-5-8", ((7, 5, 8), None))],
+)
+def test_corridor_of_a_test_corridor_name(stem, parsed):
+    assert corridor_of(stem) == parsed
+
+
+def test_parse_bar():
+    assert parse_bar("random.distance >= 34") == ("random", "distance", 34.0)
+
+
 def test_an_explicit_layout_from_the_command_line():
     cfg = to_config("env.layout=7-5-8-9-2-1-6-4-3")
-    assert cfg.env.layout == "7-5-8-9-2-1-6-4-3" and cfg.output_dir == "runs/7-5-8-9-2-1-6-4-3__stm__0"
+    assert cfg.env.layout == "7-5-8-9-2-1-6-4-3" and cfg.output_dir == "runs/paper__stm__0"  # <recipe>__<model>
     assert to_config("env.layout=3").env.layout == "3"  # Hydra reads an int; the str field keeps "3"
     with pytest.raises(ValueError, match=r"env\.layout: layout \[7, 7\] repeats ids \[7\]"):
         to_config("env.layout=7-7")

@@ -1,6 +1,7 @@
-"""``python -m torchrl_vaenav <train|evaluate|export|report> ...``: the recipes, from an installed package.
+"""``python -m torchrl_vaenav <train|study|evaluate|export|report> ...``: the recipes, from an installed package.
 
-    python -m torchrl_vaenav train model=single preset=quick      # Hydra overrides, as recipes/train.py
+    python -m torchrl_vaenav train recipe=spread speed=fast       # Hydra overrides, as recipes/train.py
+    python -m torchrl_vaenav study recipe=spread seeds=0,1,2      # a recipe's runs over seeds, two at a time
     python -m torchrl_vaenav evaluate runs/train__single__0/latest.pt --flights 10
     python -m torchrl_vaenav export runs/train__single__0/latest.pt --out exported/single   # the export extra
     python -m torchrl_vaenav report --help
@@ -9,7 +10,8 @@
 Each command runs the recipe of the same name (``recipes/<command>.py``) with the remaining arguments, as
 if it had been started as a script: in a source checkout from ``recipes/``, in an installed wheel from
 the copy the wheel ships as ``torchrl_vaenav/recipes/``. Outputs go where the recipe puts them, relative
-to the working directory (``runs/`` for training).
+to the working directory (``runs/`` for training). An installed package also has them as console scripts:
+``vaenav-train``, ``vaenav-study``, ``vaenav-evaluate``, ``vaenav-export``, ``vaenav-report``.
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ import sys
 from pathlib import Path
 
 COMMANDS = {
-    "train": "train one model with TD3 and the VAE beside it, then evaluate it (Hydra overrides)",
+    "train": "train one model with TD3 and the VAE beside it, then fly its recipe's test flights (Hydra overrides)",
+    "study": "a recipe's runs over models and seeds: train or resume each, then fly its plan (two lanes)",
     "evaluate": "fly trained checkpoints (and the scripted reference) on a layout; write the paper's tables",
     "export": "export a checkpoint's perception and policy to ONNX and torch.export, and check both",
     "report": "the reproduction study's report (docs/results.md and its figures) from results/study/",
@@ -67,6 +70,18 @@ def main(argv: list[str] | None = None) -> int:
     sys.argv = [str(path), *args]  # the recipe parses its own arguments (argparse, or Hydra for train)
     runpy.run_path(str(path), run_name="__main__")  # its SystemExit (the recipe's exit status) passes through
     return 0
+
+
+def _command(name: str):
+    def run() -> int:
+        return main([name, *sys.argv[1:]])
+
+    run.__name__ = run.__qualname__ = name
+    run.__doc__ = f"The ``vaenav-{name}`` console script: ``python -m torchrl_vaenav {name} ...``."
+    return run
+
+
+train, study, evaluate, export, report = (_command(name) for name in ("train", "study", "evaluate", "export", "report"))
 
 
 if __name__ == "__main__":

@@ -44,7 +44,10 @@ def load_agent(path: str | Path) -> LoadedAgent:
     try:
         saved = dict(data["config"])
         saved["device"] = "cpu"  # the agent is rebuilt on the CPU, wherever it trained (cuda included)
-        cfg = validate(OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved)))
+        # the VAE's weights travel in the checkpoint: the file vae.init named where it trained need not exist here
+        cfg = validate(
+            OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved)), check_files=False
+        )
     except Exception as err:
         raise CheckpointError(f"{path}: its configuration is not valid: {err}") from None
     spec = model_spec(cfg.model.name)

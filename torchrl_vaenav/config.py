@@ -158,6 +158,36 @@ class EvalConfig:
     video: bool = False  # after the final evaluation: one test flight as <out>/eval/flight.gif, logged as a video
 
 
+PLAN_CHECKPOINTS = ("latest", "best")  # plan.checkpoint: latest.pt (the run's end) or best.pt (chosen on eval.layouts)
+BAR_FAMILIES = ("train", "rearranged", "random")  # plan.bars: the corridors a bar holds on (random: random-<N> pooled)
+BAR_METRICS = ("finish", "eq2", "distance")  # finish share, Equation 2, mean distance (m)
+TEST_SEED = 20_000  # the first test flight's seed: test flights never share a seed with the periodic evaluation
+
+
+@dataclass
+class PlanConfig:
+    """How a recipe's runs are judged: the test corridors flown after training, the checkpoint the figures read, and
+    the bars. A recipe (``recipes/config/recipe/<name>.yaml``) declares it before its runs start; the run's
+    ``config.json`` records it, and the report reads the bars from there. The test corridors choose nothing:
+    ``best.pt`` is chosen on the periodic evaluation's corridors (``eval.layouts``, seeds ``eval.seed`` ...)."""
+
+    recipe: str = "paper"  # the recipe's name (recipes/config/recipe/<name>.yaml); `paper` is TrainConfig's defaults
+    # which checkpoint the test flights fly and the figures read: latest (latest.pt, into <run>/eval/) or best
+    # (best.pt, into <run>/eval_best/)
+    checkpoint: str = "latest"
+    # the test corridors, eval.final_flights flights each from seeds `seed`, `seed + 1`, ...: train, rearranged, an
+    # explicit order such as 7-5-8, or random-<N> (the fixed random corridor drawn from seed N, held out from training)
+    corridors: list[str] = field(default_factory=lambda: ["train", "rearranged"])
+    seed: int = TEST_SEED  # the first test flight's seed (start jitter), a non-negative integer
+    # the bars, each "<family>.<metric> >= <least value>": family train, rearranged or random (the random-<N> corridors
+    # pooled); metric finish (share of flights that pass all nine obstacles), eq2 (Equation 2) or distance (m); each
+    # held by the IQM over the first `seeds` seeds. A list, so that a recipe inheriting another replaces its bars
+    bars: list[str] = field(default_factory=list)
+    seeds: int = 3  # the seeds the bars are held over (IQM of the first `seeds` seeds)
+    # what the recipe changes against the paper's method, one short phrase each (the docs' recipe table)
+    departures: list[str] = field(default_factory=list)
+
+
 @dataclass
 class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -168,6 +198,7 @@ class TrainConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    plan: PlanConfig = field(default_factory=PlanConfig)
     seed: int = 0  # a non-negative integer
     output_dir: str = "runs/default"  # a non-empty path
     resume: bool = False
@@ -247,16 +278,17 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def validate(cfg: TrainConfig) -> TrainConfig:
+def validate(cfg: TrainConfig, *, check_files: bool = True) -> TrainConfig:
     """Check every field up front; raise ``ValueError`` naming the field and what is accepted.
 
-    Nothing is coerced: a value that passes is used exactly as given.
+    Nothing is coerced: a value that passes is used exactly as given. ``check_files=False`` skips the check that
+    ``vae.init`` names a file (a loaded checkpoint carries its VAE's weights, wherever it was trained).
     """
     _validate_env(cfg.env)
     if not isinstance(cfg.model.name, str) or cfg.model.name not in MODELS:
         raise ValueError(f"model.name: unknown model {cfg.model.name!r}; accepted: {list(MODELS)}")
     _positive("model.frames", cfg.model.frames, integer=True)
-    _validate_vae(cfg.vae)
+    _validate_vae(cfg.vae, check_files=check_files)
     _validate_collector(cfg.collector)
     _positive("replay_buffer.capacity", cfg.replay_buffer.capacity, integer=True)
     _positive("replay_buffer.batch_size", cfg.replay_buffer.batch_size, integer=True)
@@ -297,6 +329,12 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     _flag("eval.video", cfg.eval.video)
     if cfg.eval.video and not cfg.eval.final_flights:
         raise ValueError("eval.video=true records a flight after the final evaluation; it needs eval.final_flights > 0")
+    validate_plan(cfg.plan)
+    if cfg.plan.checkpoint == "best" and cfg.eval.final_flights and cfg.eval.every_frames > cfg.collector.total_frames:
+        raise ValueError(
+            f"plan.checkpoint=best flies best.pt, which the periodic evaluation chooses; eval.every_frames "
+            f"({cfg.eval.every_frames}) is above collector.total_frames ({cfg.collector.total_frames}), so none runs"
+        )
     _seed("seed", cfg.seed)
     _text("output_dir", cfg.output_dir)
     _flag("resume", cfg.resume)
@@ -365,7 +403,7 @@ def _validate_env(env: EnvConfig) -> None:
         )
 
 
-def _validate_vae(vae: VAEConfig) -> None:
+def _validate_vae(vae: VAEConfig, *, check_files: bool = True) -> None:
     for name in ("beta", "lr"):
         _positive(f"vae.{name}", getattr(vae, name))
     for name in ("batch_size", "update_every"):
@@ -381,7 +419,7 @@ def _validate_vae(vae: VAEConfig) -> None:
             )
     _flag("vae.concurrent", vae.concurrent)
     _text("vae.init", vae.init, optional=True)
-    if vae.init is not None and not Path(vae.init).is_file():
+    if check_files and vae.init is not None and not Path(vae.init).is_file():
         raise ValueError(f"vae.init: no file at {vae.init!r}; give a VAE saved by recipes/fit_vae.py (vae.pt) or null")
     _flag("vae.train", vae.train)
     if not vae.train and vae.init is None:
@@ -457,3 +495,79 @@ def _validate_optim(optim: OptimConfig) -> None:
                 f"optim.lr_final_scale must be a share in [0, 1] of the learning rates (they decay), got "
                 f"{optim.lr_final_scale!r}; null keeps them constant"
             )
+
+
+def corridor_of(stem: str) -> tuple[str | tuple[int, ...], int | None]:
+    """A test corridor's name -> ``(layout, layout_seed)``: ``train`` -> ``("train", None)``, ``random-1001`` ->
+    ``("random", 1001)``, ``7-5-8`` -> ``((7, 5, 8), None)``.
+
+    Raises:
+        ValueError: a name that is neither a fixed layout nor ``random-<N>`` / ``shuffled-<N>``.
+    """
+    accepted = "train, rearranged, an order of obstacle ids such as 7-5-8, or random-<N> / shuffled-<N> (N >= 0)"
+    if not isinstance(stem, str):
+        raise ValueError(f"a test corridor is a name ({accepted}), got {stem!r}")
+    match = re.fullmatch(r"(random|shuffled)-(\d+)", stem)
+    if match:
+        return match.group(1), int(match.group(2))
+    try:
+        layout = parse_order(stem)
+    except ValueError as err:
+        raise ValueError(f"unknown test corridor {stem!r}: {err}; accepted: {accepted}") from None
+    if layout in DRAWN_LAYOUTS:
+        raise ValueError(f"test corridor {stem!r} is drawn anew at every flight; name a fixed one: {accepted}")
+    return layout, None
+
+
+def parse_bar(text: str) -> tuple[str, str, float]:
+    """``"train.finish >= 0.9"`` -> ``("train", "finish", 0.9)``.
+
+    Raises:
+        ValueError: another shape, an unknown family or metric, or a share outside [0, 1].
+    """
+    accepted = f"'<family>.<metric> >= <value>', family in {list(BAR_FAMILIES)}, metric in {list(BAR_METRICS)}"
+    match = re.fullmatch(r"\s*(\w+)\.(\w+)\s*>=\s*([0-9.]+)\s*", text) if isinstance(text, str) else None
+    if match is None:
+        raise ValueError(f"plan.bars: cannot read {text!r}; accepted: {accepted}")
+    family, metric = match.group(1), match.group(2)
+    _choice("plan.bars (corridor family)", family, BAR_FAMILIES)
+    _choice(f"plan.bars ({text!r}: metric)", metric, BAR_METRICS)
+    try:
+        value = float(match.group(3))
+    except ValueError:
+        raise ValueError(f"plan.bars: {match.group(3)!r} in {text!r} is not a number") from None
+    if metric != "distance" and value > 1:
+        raise ValueError(f"plan.bars: {family}.{metric} is a share in [0, 1], got {value!r}")
+    return family, metric, value
+
+
+def validate_plan(plan: PlanConfig) -> PlanConfig:
+    """Check a recipe's evaluation plan; ``ValueError`` naming the field and what is accepted."""
+    _text("plan.recipe", plan.recipe)
+    _choice("plan.checkpoint", plan.checkpoint, PLAN_CHECKPOINTS)
+    if not isinstance(plan.corridors, list | tuple) or not plan.corridors:
+        raise ValueError(f"plan.corridors must be a non-empty list of test corridors, got {plan.corridors!r}")
+    for stem in plan.corridors:
+        try:
+            corridor_of(stem)
+        except ValueError as err:
+            raise ValueError(f"plan.corridors: {err}") from None
+    if len(set(plan.corridors)) != len(plan.corridors):
+        raise ValueError(f"plan.corridors names a corridor twice: {list(plan.corridors)}")
+    _seed("plan.seed", plan.seed)
+    _positive("plan.seeds", plan.seeds, integer=True)
+    if not isinstance(plan.bars, list | tuple):
+        raise ValueError(f"plan.bars must be a list of '<family>.<metric> >= <value>', got {plan.bars!r}")
+    seen = set()
+    for text in plan.bars:
+        family, metric, _ = parse_bar(text)
+        if (family, metric) in seen:
+            raise ValueError(f"plan.bars states {family}.{metric} twice")
+        seen.add((family, metric))
+        if family == "random" and not any(corridor_of(s)[0] == "random" for s in plan.corridors):
+            raise ValueError("plan.bars: random holds on held-out random corridors; add random-<N> to plan.corridors")
+        if family != "random" and family not in plan.corridors:
+            raise ValueError(f"plan.bars: {family} is not a corridor the plan flies; add it to plan.corridors")
+    if not isinstance(plan.departures, list | tuple) or not all(isinstance(d, str) and d for d in plan.departures):
+        raise ValueError(f"plan.departures must be a list of non-empty strings, got {plan.departures!r}")
+    return plan

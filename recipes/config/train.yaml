@@ -5,10 +5,12 @@ defaults:
   - train_schema
   - _self_
   - model: stm
+  - recipe: paper  # what is trained and how it is judged (recipes/config/recipe/<name>.yaml); paper: the defaults
   - preset: default  # the budget; preset=quick shows learning in minutes
+  - speed: default  # speed=fast: compiled losses and two collector workers (one run alone on a 2-core machine)
 
-# a single run: runs/train__stm__0; a multirun job appends its other overrides (see hydra.job below)
-output_dir: runs/${env.layout}__${model.name}__${seed}${vaenav_job_suffix:${hydra:mode},${hydra:job.override_dirname}}
+# a single run: runs/<recipe>__<model>__<seed> (runs/paper__stm__0); a multirun job appends its other overrides
+output_dir: runs/${plan.recipe}__${model.name}__${seed}${vaenav_job_suffix:${hydra:mode},${hydra:job.override_dirname}}
 
 logger:
   group: ${vaenav_sweep_group:${hydra:mode},${hydra:sweep.dir}}  # a multirun's jobs share one wandb group
@@ -29,4 +31,4 @@ hydra:
     config:
       override_dirname:
         # in the run's name already, or not changing the run (resuming a sweep finds the same folders)
-        exclude_keys: [seed, model, env.layout, output_dir, resume, progress, device, logger.group, logger.mode]
+        exclude_keys: [seed, model, recipe, output_dir, resume, progress, device, logger.group, logger.mode]

@@ -49,8 +49,8 @@ def test_flight_table_fixed_input():
         "|---|---|---|---|\n"
         "| times avoided | 2 | 1 | 1 |\n"
         "| avoidance rate | 66.7% | 50.0% | 100.0% |\n\n"
-        "flights 3 · average distance 15.3 m · average avoidance rate (Eq. 2) 72.2% · "
-        "success 33.3% · side collisions 0\n"
+        "flights 3 · finish share 33.3% · average distance 15.3 m · average avoidance rate (Eq. 2) 72.2% · "
+        "side collisions 0\n"
     )
 
 

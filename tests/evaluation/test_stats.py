@@ -89,10 +89,15 @@ def test_comparison_table_fixed_input(tmp_path):
     lines = text.splitlines()
     assert lines[0] == "### train layout"
     assert lines[2].startswith("| policy | O1 avoided | O1 rate | O2 avoided |")
-    # a: t = (2, 1, 1) -> R = (1, 0.5, 1) -> 83.3%; b: nothing passed -> 0%
-    assert lines[4].startswith("| a | 2 | 100.0% | 1 | 50.0% | 1 | 100.0% | 24.0 [")
-    assert "| 83.3% [" in lines[4]
-    assert lines[5].startswith("| b | 0 | 0.0% | 0 | 0.0% | 0 | 0.0% | 3.5 [3.0, 4.0] | 0.0% [0.0, 0.0] |")
+    assert lines[2].endswith(
+        "| finish share [95% CI] | average distance (m) [95% CI] | average avoidance rate (Eq. 2) [95% CI] |"
+    )
+    # a: t = (2, 1, 1) -> R = (1, 0.5, 1) -> 83.3%, one flight of two finishes; b: nothing passed -> 0%
+    assert lines[4].startswith("| a | 2 | 100.0% | 1 | 50.0% | 1 | 100.0% | 50.0% [")
+    assert "| 24.0 [" in lines[4] and "| 83.3% [" in lines[4]
+    assert lines[5].startswith(
+        "| b | 0 | 0.0% | 0 | 0.0% | 0 | 0.0% | 0.0% [0.0, 0.0] | 3.5 [3.0, 4.0] | 0.0% [0.0, 0.0] |"
+    )
     assert "#### Side collisions, train layout (Table 10)" in lines
     assert "| a | 1 | 1 | 100% | 50 [" in text and "| b | 2 | 0 | 0% | 0 [0, 0] |" in text
     path = write_comparison_csv(results, tmp_path / "t.csv")

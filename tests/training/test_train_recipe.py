@@ -68,11 +68,11 @@ def test_yaml_restates_no_dataclass_default():
 
 
 def test_run_folders_single_and_multirun(tmp_path):
-    """Two jobs that differ in optim.actor_lr: two run folders; a single run keeps runs/<layout>__<model>__<seed>."""
+    """Two jobs that differ in optim.actor_lr: two run folders; a single run keeps runs/<recipe>__<model>__<seed>."""
     single = _train("model=single", "seed=3", "optim.actor_lr=1e-3", "--cfg", "job", "--resolve")
     assert single.returncode == 0, single.stderr
     cfg = yaml.safe_load(single.stdout)
-    assert cfg["output_dir"] == "runs/train__single__3" and cfg["logger"]["group"] is None
+    assert cfg["output_dir"] == "runs/paper__single__3" and cfg["logger"]["group"] is None
     out = _train(
         "-m",
         "model=single",
@@ -93,5 +93,5 @@ def test_run_folders_single_and_multirun(tmp_path):
     configs = [json.loads((run / "config.json").read_text()) for run in runs]
     assert sorted(c["optim"]["actor_lr"] for c in configs) == [3e-4, 1e-3]
     for run, c in zip(runs, configs, strict=True):
-        assert run.name.startswith("train__single__0__") and f"optim.actor_lr={c['optim']['actor_lr']}" in run.name
+        assert run.name.startswith("paper__single__0__") and f"optim.actor_lr={c['optim']['actor_lr']}" in run.name
         assert c["logger"]["group"] == str(tmp_path / "sweep")  # the sweep's runs share one wandb group

@@ -32,8 +32,8 @@ def comparison_rows(results: Mapping[str, Sequence[FlightRecord]]) -> tuple[tupl
 def comparison_markdown(results: Mapping[str, Sequence[FlightRecord]], *, title: str) -> str:
     order, rows = comparison_rows(results)
     head = "| policy | " + " | ".join(f"O{i} avoided | O{i} rate" for i in order)
-    head += " | average distance (m) [95% CI] | average avoidance rate [95% CI] |"
-    rule = "|---" * (2 * len(order) + 3) + "|"
+    head += " | finish share [95% CI] | average distance (m) [95% CI] | average avoidance rate (Eq. 2) [95% CI] |"
+    rule = "|---" * (2 * len(order) + 4) + "|"
     lines = [f"### {title}", "", head, rule]
     for r in rows:
         cells = [f"{t} | {100 * rate:.1f}%" for t, rate in zip(r["times_avoided"], r["avoidance_rates"], strict=True)]
@@ -41,11 +41,13 @@ def comparison_markdown(results: Mapping[str, Sequence[FlightRecord]], *, title:
         lines.append(
             f"| {r['policy']} | "
             + " | ".join(cells)
-            + f" | {ci['average_distance_m'].format()} | {ci['average_avoidance_rate'].format(100, unit='%')} |"
+            + f" | {ci['success_rate'].format(100, unit='%')} | {ci['average_distance_m'].format()}"
+            + f" | {ci['average_avoidance_rate'].format(100, unit='%')} |"
         )
     lines += [
         "",
-        f"{rows[0]['flights']} flights per policy; intervals: 95% stratified bootstrap over flights (rliable).",
+        f"{rows[0]['flights']} flights per policy; finish share: flights that pass every obstacle; intervals: 95% "
+        "stratified bootstrap over flights (rliable).",
         "",
         f"#### Side collisions, {title} (Table 10)",
         "",

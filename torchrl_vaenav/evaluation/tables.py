@@ -22,17 +22,20 @@ def flight_table(records: Sequence[FlightRecord], *, title: str) -> str:
     times = "| times avoided | " + " | ".join(str(t) for t in s["times_avoided"]) + " |"
     rates = "| avoidance rate | " + " | ".join(f"{100 * r:.1f}%" for r in s["avoidance_rates"]) + " |"
     footer = (
-        f"flights {s['flights']} · average distance {s['average_distance_m']:.1f} m · "
+        f"flights {s['flights']} · finish share {100 * s['success_rate']:.1f}% · "
+        f"average distance {s['average_distance_m']:.1f} m · "
         f"average avoidance rate (Eq. 2) {100 * s['average_avoidance_rate']:.1f}% · "
-        f"success {100 * s['success_rate']:.1f}% · side collisions {s['side_collisions']}"
+        f"side collisions {s['side_collisions']}"
     )
     return "\n".join([f"### {title}", "", head, rule, times, rates, "", footer, ""])
 
 
 def flight_summary_line(summary: dict, *, title: str) -> str:
     """One line of a :func:`~torchrl_vaenav.evaluation.summarise` result."""
+    finished = round(summary["success_rate"] * summary["flights"])
     return (
-        f"{title}: average distance {summary['average_distance_m']:.1f} m, average avoidance rate (Eq. 2) "
-        f"{100 * summary['average_avoidance_rate']:.1f}%, success {100 * summary['success_rate']:.1f}%, "
+        f"{title}: finish share {100 * summary['success_rate']:.1f}% ({finished} of {summary['flights']} flights "
+        f"pass every obstacle), average distance {summary['average_distance_m']:.1f} m, "
+        f"average avoidance rate (Eq. 2) {100 * summary['average_avoidance_rate']:.1f}%, "
         f"side collisions {summary['side_collisions']}"
     )

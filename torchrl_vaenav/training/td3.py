@@ -46,11 +46,11 @@ from torchrl_vaenav.checkpoint import (
     write_json_atomic,
     write_text_atomic,
 )
-from torchrl_vaenav.config import TrainConfig, resolve_device, validate
+from torchrl_vaenav.config import TrainConfig, corridor_of, resolve_device, validate
 from torchrl_vaenav.envs.factory import EPISODE_REWARD, make_base_env, make_env, make_state_transforms
 from torchrl_vaenav.evaluation import fly_policy, summarise
 from torchrl_vaenav.evaluation.figures import obstacle_counts, obstacle_progress
-from torchrl_vaenav.evaluation.records import records_to_json
+from torchrl_vaenav.evaluation.plan import CHECKPOINT_FILES, fly_plan
 from torchrl_vaenav.models import ConvVAE, ModelSpec, make_agent, make_exploration, model_spec
 from torchrl_vaenav.objectives import CompiledTD3Loss, VAELoss
 from torchrl_vaenav.run_logs import RunLogger, counters_record
@@ -243,6 +243,7 @@ class TrainResult:
     best_eval: dict | None
     history: dict = field(default_factory=dict)
     interrupted: bool = False
+    test: dict[str, dict] | None = None  # the test flights' summaries per corridor (train() fills it)
     # the replay buffer dump left beside latest.pt (None: none kept), and the run folder's largest size (bytes,
     # measured at each checkpoint of this process while two dumps exist; None: no checkpoint was written)
     buffer_dump: Path | None = None
@@ -922,34 +923,33 @@ def _keep_previous(latest: Path, previous: Path) -> None:
 
 
 def _log_flight_video(trainer: Trainer, out: Path) -> Path:
-    """``eval.video``: fly the final policy (``latest.pt``, as the study scores it) once from the first
-    evaluation seed, write ``<out>/eval/flight.gif`` and log it through the run's logger."""
+    """``eval.video``: fly the checkpoint the plan reads once from the first test seed, write
+    ``<out>/eval/flight.gif`` and log it through the run's logger."""
     from torchrl_vaenav.agent_io import load_agent
     from torchrl_vaenav.evaluation.video import record_flight
 
     cfg = trainer.cfg
-    agent = load_agent(out / "latest.pt")
-    flight = record_flight(agent, out / "eval" / "flight.gif", layout=cfg.env.layout, seed=cfg.eval.seed)
+    agent = load_agent(out / CHECKPOINT_FILES[cfg.plan.checkpoint])
+    layout, layout_seed = corridor_of(cfg.plan.corridors[0])
+    flight = record_flight(
+        agent, out / "eval" / "flight.gif", layout=layout, layout_seed=layout_seed, seed=cfg.plan.seed
+    )
     return trainer.logger.log_video("eval/flight", flight["path"], trainer.counters.frames)
 
 
 def train(cfg: TrainConfig) -> TrainResult:
-    """Train ``cfg.model.name`` with TD3 (and its VAE); checkpoints and logs go to ``cfg.output_dir``."""
+    """Train ``cfg.model.name`` with TD3 (and its VAE); checkpoints and logs go to ``cfg.output_dir``. A finished run
+    then flies its test flights (``eval.final_flights`` on each corridor of ``cfg.plan``, :func:`fly_plan`): their
+    summaries are ``result.test`` and ``<output_dir>/final_eval.json``."""
     trainer = Trainer(cfg)
     try:
         result = trainer.run()
         if cfg.eval.final_flights and not result.interrupted:
-            final = trainer.evaluate(cfg.eval.final_flights)
             out = Path(cfg.output_dir)
-            write_text_atomic(out / "final_eval.json", json.dumps(final, indent=2))
-            # every flight's record, as recipes/evaluate.py writes them: a sweep's runs go straight into
-            # recipes/report.py --collect
-            layout = cfg.env.layout if isinstance(cfg.env.layout, str) else "-".join(map(str, cfg.env.layout))
-            (out / "eval").mkdir(exist_ok=True)
-            write_text_atomic(
-                out / "eval" / f"{layout}.records.json", records_to_json({cfg.model.name: trainer.last_records})
-            )
-            result.last_eval = final
+            result.test = fly_plan(out, cfg.plan, flights=cfg.eval.final_flights, progress=cfg.progress)
+            checkpoint = CHECKPOINT_FILES[cfg.plan.checkpoint]
+            final = {"checkpoint": checkpoint, "seed": cfg.plan.seed, "corridors": result.test}
+            write_json_atomic(out / "final_eval.json", final)
             if cfg.eval.video:
                 _log_flight_video(trainer, out)
     finally:

@@ -1,0 +1,135 @@
+"""The study driver (``python -m torchrl_vaenav study``) and the one test-flight function it and ``train()`` share."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from smoke import smoke
+
+from torchrl_vaenav.checkpoint import CheckpointError
+from torchrl_vaenav.config import PlanConfig
+from torchrl_vaenav.evaluation.plan import fly_plan
+from torchrl_vaenav.evaluation.records import records_from_json
+from torchrl_vaenav.study import Study, command, parse, run_status
+from torchrl_vaenav.training import train
+
+ROOT = Path(__file__).resolve().parents[1]
+# the smallest run the recipes' Hydra config can make (preset=smoke, then smaller still)
+TINY = [
+    "preset=smoke",
+    "collector.total_frames=200",
+    "collector.init_random_frames=100",
+    "optim.utd_ratio=0.2",
+    "replay_buffer.capacity=1000",
+    "eval.final_flights=2",
+    "eval.every_frames=100",
+]
+
+
+def study(*args, cwd=ROOT, timeout=900):
+    return subprocess.run(
+        [sys.executable, "-m", "torchrl_vaenav", "study", *map(str, args)],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_parse_the_drivers_words_and_pass_the_rest_to_every_run(tmp_path):
+    s, dry = parse(["recipe=spread", "seeds=0,2", f"root={tmp_path}", "preset=quick", "--dry-run"])
+    assert (s.recipe, s.seeds, s.lanes, s.models, s.overrides, dry) == (
+        "spread",
+        (0, 2),
+        2,
+        None,
+        ("preset=quick",),
+        True,
+    )
+    assert s.folder == tmp_path / "spread__preset-quick"
+    assert [d.name for d in s.run_dirs("stm")] == ["stm__0", "stm__2"]
+    words = command(s, ROOT / "recipes" / "train.py")
+    assert words[2:4] == ["-m", "recipe=spread"] and "seed=0,2" in words and "hydra.launcher.n_jobs=2" in words
+    assert f"output_dir={s.folder}/${{model.name}}__${{seed}}" in words and "resume=true" in words
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["seeds=0"], r"recipe=<name> is required"),
+        (["recipe=spread", "seed=1"], r"the study sets seed itself; use seeds=\.\.\."),
+        (["recipe=spread", "seeds=0,0"], r"seeds= names a seed twice"),
+        (["recipe=spread", "seeds=a"], r"seeds= takes comma-separated non-negative integers"),
+        (["recipe=spread", "lanes=0"], r"lanes= takes one positive integer"),
+        (["recipe=../x"], r"recipe= takes a recipe's name"),
+    ],
+)
+def test_bad_words_are_refused_with_what_is_accepted(argv, match):
+    with pytest.raises(ValueError, match=match):
+        parse(argv)
+
+
+def test_help_documents_the_driver():
+    out = study("--help")
+    assert out.returncode == 0
+    for word in ("recipe=", "seeds=", "models=", "lanes=", "root=", "--dry-run", "resume"):
+        assert word in out.stdout
+
+
+def test_train_flies_the_plan_with_the_seeds_and_file_names_of_evaluate(tmp_path):
+    """train()'s test flights and recipes/evaluate.py's are one function: the same seeds, the same flights."""
+    cfg = smoke(tmp_path, "single")
+    cfg.plan.corridors, cfg.eval.final_flights = ["train", "random-1001"], 2
+    result = train(cfg)
+    run = Path(cfg.output_dir)
+    assert list(result.test) == ["train", "random-1001"]
+    assert json.loads((run / "final_eval.json").read_text())["corridors"] == result.test
+    ours = records_from_json((run / "eval" / "train.records.json").read_text())
+    assert [r.seed for r in next(iter(ours.values()))] == [20000, 20001]
+    out = subprocess.run(
+        [sys.executable, "recipes/evaluate.py", run / "latest.pt", "--flights", "2", "--out", tmp_path / "again"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    theirs = records_from_json((tmp_path / "again" / "train.records.json").read_text())
+    assert theirs == ours  # same policy name, seeds and flights
+    assert "finish share" in (run / "eval" / "train.md").read_text()
+    # flown again, the written corridors are read, not flown: a missing one is flown alone
+    (run / "eval" / "random-1001.records.json").unlink()
+    before = (run / "eval" / "train.records.json").stat().st_mtime_ns
+    again = fly_plan(run, cfg.plan, flights=2, progress=False)
+    assert again == result.test and (run / "eval" / "train.records.json").stat().st_mtime_ns == before
+    with pytest.raises(ValueError, match="flights must be a positive integer"):
+        fly_plan(run, cfg.plan, flights=0)
+    (run / "best.pt").unlink(missing_ok=True)
+    with pytest.raises(CheckpointError, match="best.pt"):
+        fly_plan(run, PlanConfig(checkpoint="best", corridors=["train"]), flights=1)
+
+
+@pytest.mark.timeout(1200)
+def test_a_study_goes_on_past_a_failed_run_names_it_and_resumes(tmp_path):
+    root = tmp_path / "study"
+    s = Study(recipe="spread", seeds=(0, 1), models=None, lanes=2, root=root, overrides=tuple(TINY))
+    broken = s.folder / "stm__1"
+    broken.mkdir(parents=True)
+    (broken / "latest.pt").write_bytes(b"not a checkpoint")  # resume=true: this run's job fails on it
+    out = study("recipe=spread", "seeds=0,1", f"root={root}", *TINY, cwd=tmp_path)
+    assert out.returncode == 1, out.stdout + out.stderr[-3000:]
+    assert "1 of 2 run(s) failed or are incomplete: stm__1" in out.stderr
+    assert f"{broken}: " in out.stdout and "latest.pt" in (broken / "error.txt").read_text()
+    done = s.folder / "stm__0"
+    assert run_status(done) is None and "train        finish" in out.stdout
+    for stem in ("train", "rearranged"):  # the spread recipe's plan: latest.pt on both corridors
+        assert len(next(iter(records_from_json((done / "eval" / f"{stem}.records.json").read_text()).values()))) == 2
+    # the broken run repaired, the same command resumes: the finished run is not trained again
+    (broken / "latest.pt").unlink()
+    result = (done / "result.json").read_bytes()
+    out = study("recipe=spread", "seeds=0,1", f"root={root}", *TINY, cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr[-3000:]
+    assert (done / "result.json").read_bytes() == result and run_status(broken) is None
+    assert "finished already" in (s.folder / "study.log").read_text()

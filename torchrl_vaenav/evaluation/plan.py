@@ -1,0 +1,120 @@
+"""A run's test flights: one function flies a recipe's evaluation plan, for ``train()``'s end, the study driver and
+``recipes/evaluate.py`` alike, with one seed set and one set of file names.
+
+A plan (:class:`~torchrl_vaenav.config.PlanConfig`) names the test corridors (``train``, ``rearranged``,
+``random-<N>``, ...), the checkpoint its figures read (``latest.pt`` into ``<run>/eval/``, ``best.pt`` into
+``<run>/eval_best/``) and the first test flight's seed. Each corridor is written as ``<stem>.md``, ``<stem>.csv``,
+``<stem>.records.json`` (every flight) and, when some flight failed, ``<stem>.ends.png``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from torchrl_vaenav.checkpoint import write_text_atomic
+from torchrl_vaenav.config import PlanConfig, corridor_of
+from torchrl_vaenav.evaluation.compare import comparison_markdown, write_comparison_csv
+from torchrl_vaenav.evaluation.flights import fly_policy
+from torchrl_vaenav.evaluation.metrics import summarise
+from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json, records_to_json
+from torchrl_vaenav.sim.layouts import make_layout
+
+CHECKPOINT_FILES = {"latest": "latest.pt", "best": "best.pt"}  # plan.checkpoint -> the file flown
+EVAL_FOLDERS = {"latest": "eval", "best": "eval_best"}  # plan.checkpoint -> where its flights are written
+
+
+def policy_name(agent, path: str | Path) -> str:
+    """A checkpoint's row name in the tables: ``stm (stm__0/latest.pt, 40000 frames)``."""
+    path = Path(path)
+    return f"{agent.config.model.name} ({path.parent.name}/{path.name}, {agent.frames} frames)"
+
+
+def fly_corridor(agent, stem: str, seeds: Sequence[int], *, progress: bool = True, desc: str | None = None):
+    """Fly a loaded agent (:func:`~torchrl_vaenav.agent_io.load_agent`) once per seed on the test corridor ``stem``
+    (``train``, ``rearranged``, ``7-5-8``, ``random-1001``: see :func:`~torchrl_vaenav.config.corridor_of`)."""
+    layout, layout_seed = corridor_of(stem)
+    env = agent.make_env(seed=seeds[0] if seeds else 0, layout=layout, layout_seed=layout_seed)
+    try:
+        return fly_policy(env, agent.actor, seeds, progress=progress, desc=desc or f"{stem} test flights")
+    finally:
+        env.close()
+
+
+def write_corridor(results: Mapping[str, Sequence[FlightRecord]], out: str | Path, stem: str) -> str:
+    """Write one corridor's flights of one or more policies: ``<out>/<stem>.md`` / ``.csv`` / ``.records.json``
+    (and ``.ends.png`` when a flight failed). Returns the Markdown table."""
+    from torchrl_vaenav.evaluation.figures import flight_ends_figure  # matplotlib: only when writing
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = comparison_markdown(results, title=f"{stem} layout")
+    write_text_atomic(out / f"{stem}.md", table)
+    write_comparison_csv(results, out / f"{stem}.csv")
+    write_text_atomic(out / f"{stem}.records.json", records_to_json(dict(results)))
+    if any(not r.success for records in results.values() for r in records):
+        layout, layout_seed = corridor_of(stem)
+        rng = None if layout_seed is None else np.random.default_rng(layout_seed)
+        flight_ends_figure(results, out / f"{stem}.ends.png", layout=make_layout(layout, rng))
+    return table
+
+
+def _flown(path: Path, seeds: Sequence[int]) -> list[FlightRecord] | None:
+    """The one policy's records in ``path`` when they are exactly the flights of ``seeds``, else ``None``."""
+    if not path.is_file():
+        return None
+    try:
+        results = records_from_json(path.read_text(), source=str(path))
+    except ValueError:
+        return None
+    if len(results) != 1:
+        return None
+    records = next(iter(results.values()))
+    return records if [r.seed for r in records] == list(seeds) else None
+
+
+def fly_plan(
+    run: str | Path,
+    plan: PlanConfig,
+    *,
+    flights: int,
+    progress: bool = True,
+    say: Callable[[str], None] | None = None,
+) -> dict[str, dict]:
+    """Fly a finished run's test flights as its plan says: ``flights`` flights on each of ``plan.corridors`` from
+    seeds ``plan.seed``, ``plan.seed + 1``, ..., with the checkpoint ``plan.checkpoint`` names, written into
+    ``<run>/eval/`` (latest.pt) or ``<run>/eval_best/`` (best.pt). A corridor whose records already hold exactly
+    these flights is read, not flown again, so an interrupted evaluation resumes.
+
+    Returns:
+        ``{stem: summary}`` in the plan's order (:func:`~torchrl_vaenav.evaluation.summarise` of each corridor).
+
+    Raises:
+        CheckpointError: the checkpoint is missing or does not load.
+        ValueError: ``flights`` below 1.
+    """
+    from torchrl_vaenav.agent_io import load_agent  # the env factory and models: only when flying
+
+    if not isinstance(flights, int) or isinstance(flights, bool) or flights < 1:
+        raise ValueError(f"flights must be a positive integer, got {flights!r}")
+    run = Path(run)
+    checkpoint = run / CHECKPOINT_FILES[plan.checkpoint]
+    out = run / EVAL_FOLDERS[plan.checkpoint]
+    seeds = list(range(plan.seed, plan.seed + flights))
+    agent = None
+    summaries = {}
+    for stem in plan.corridors:
+        records = _flown(out / f"{stem}.records.json", seeds)
+        if records is None:
+            agent = agent or load_agent(checkpoint)
+            name = policy_name(agent, checkpoint)
+            records = fly_corridor(agent, stem, seeds, progress=progress, desc=f"{run.name}: {stem}")
+            write_corridor({name: records}, out, stem)
+        summaries[stem] = summarise(records, len(records[0].layout))
+        if say is not None:
+            from torchrl_vaenav.evaluation.tables import flight_summary_line
+
+            say(flight_summary_line(summaries[stem], title=f"{run.name} {checkpoint.name} on {stem}"))
+    return summaries

@@ -1,0 +1,281 @@
+"""The study driver: a recipe's runs over models and seeds, trained or resumed, then flown as its plan says.
+
+    python -m torchrl_vaenav study recipe=spread seeds=0,1,2              # 3 runs, two at a time, one thread each
+    python -m torchrl_vaenav study recipe=paper models=stm,continuous,single seeds=0,1,2
+    python -m torchrl_vaenav study recipe=spread seeds=0 preset=quick     # other words: Hydra overrides of each run
+    python -m torchrl_vaenav study recipe=spread seeds=0,1 --dry-run     # print the command, run nothing
+
+Each run is one job of a Hydra multirun of ``recipes/train.py`` (the joblib launcher: ``lanes`` jobs at once, each
+with one torch thread), with ``resume=true``: a finished run (``result.json``) is not trained again, an interrupted
+one continues from its ``latest.pt``, and every run then flies the test flights its plan lacks
+(:func:`torchrl_vaenav.evaluation.plan.fly_plan`, the function ``train()`` ends with). Runs land in
+``<root>/<recipe>[__<overrides>]/<model>__<seed>``; the jobs' output goes to ``<that folder>/study.log``. A failed
+run does not stop the others: the driver names each at the end (with its ``error.txt``) and exits with status 1.
+``python -m torchrl_vaenav report --collect <root>/<recipe> ...`` reports them.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+OPTIONS = {
+    "recipe": "the recipe (recipes/config/recipe/<name>.yaml), required",
+    "seeds": "comma-separated seeds (default 0,1,2)",
+    "models": "comma-separated models (default: the recipe's, stm)",
+    "lanes": "runs at once, one torch thread each (default 2, the 2-core machine's cores)",
+    "root": "where the recipe's folder goes (default runs/study)",
+}
+ERROR_FILE = "error.txt"  # recipes/train.py writes a failed multirun job's one line there
+POLL_S = 5.0
+
+
+@dataclass(frozen=True)
+class Study:
+    recipe: str
+    seeds: tuple[int, ...]
+    models: tuple[str, ...] | None
+    lanes: int
+    root: Path
+    overrides: tuple[str, ...]
+
+    @property
+    def folder(self) -> Path:
+        """``<root>/<recipe>``, with the extra overrides appended when there are any: ``spread__preset-quick``
+        (one path component; characters other than letters, digits, ``.``, ``_`` and ``-`` become ``_``)."""
+        if not self.overrides:
+            return self.root / self.recipe
+        suffix = "__".join(re.sub(r"[^A-Za-z0-9._-]", "_", o.replace("=", "-")) for o in sorted(self.overrides))
+        return self.root / f"{self.recipe}__{suffix}"
+
+    def run_dirs(self, recipe_model: str) -> list[Path]:
+        """The run folders, one per model and seed; ``recipe_model`` is the model when ``models`` is not given."""
+        return [self.folder / f"{model}__{seed}" for model in self.models or (recipe_model,) for seed in self.seeds]
+
+
+def usage() -> str:
+    width = max(map(len, OPTIONS))
+    lines = [f"  {name + '=':<{width + 1}}  {text}" for name, text in OPTIONS.items()]
+    return (
+        "usage: python -m torchrl_vaenav study recipe=<name> [seeds=0,1,2] [models=stm] [lanes=2] [root=runs/study]"
+        " [--dry-run] [<train override> ...]\n\n"
+        + (__doc__ or "")
+        + "\noptions:\n"
+        + "\n".join(lines)
+        + "\n  --dry-run  print the multirun command and the run folders; run nothing\n"
+    )
+
+
+def _ints(name: str, text: str) -> tuple[int, ...]:
+    parts = text.split(",")
+    if not text or not all(re.fullmatch(r"\d+", p) for p in parts):
+        raise ValueError(f"{name}= takes comma-separated non-negative integers such as 0,1,2, got {text!r}")
+    if len(set(parts)) != len(parts):
+        raise ValueError(f"{name}= names a seed twice: {text!r}")
+    return tuple(int(p) for p in parts)
+
+
+def parse(argv: list[str]) -> tuple[Study, bool]:
+    """The driver's words (``recipe=``, ``seeds=``, ...) and the overrides passed on to every run.
+
+    Raises:
+        ValueError: a missing recipe, a malformed value, or an override the driver sets itself.
+    """
+    known, overrides, dry = {}, [], False
+    for word in argv:
+        key = word.split("=", 1)[0]
+        if word == "--dry-run":
+            dry = True
+        elif key in OPTIONS and "=" in word:
+            known[key] = word.split("=", 1)[1]
+        elif key in ("seed", "model", "output_dir", "resume", "hydra/launcher") or word.startswith("-"):
+            raise ValueError(
+                f"{word!r}: the study sets {key} itself; use seeds=..., models=... (accepted words: "
+                f"{', '.join(f'{k}=' for k in OPTIONS)}, --dry-run, and Hydra overrides of recipes/train.py)"
+            )
+        else:
+            overrides.append(word)
+    if not known.get("recipe"):
+        raise ValueError("recipe=<name> is required (recipes/config/recipe/<name>.yaml)")
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", known["recipe"]):
+        raise ValueError(f"recipe= takes a recipe's name (letters, digits, _ and -), got {known['recipe']!r}")
+    models = None
+    if "models" in known:
+        models = tuple(known["models"].split(","))
+        if not all(re.fullmatch(r"[a-z0-9_]+", m) for m in models):
+            raise ValueError(f"models= takes comma-separated model names such as stm,single, got {known['models']!r}")
+    lanes = _ints("lanes", known.get("lanes", "2"))
+    if len(lanes) != 1 or lanes[0] < 1:
+        raise ValueError(f"lanes= takes one positive integer, got {known.get('lanes')!r}")
+    study = Study(
+        recipe=known["recipe"],
+        seeds=_ints("seeds", known.get("seeds", "0,1,2")),
+        models=models,
+        lanes=lanes[0],
+        root=Path(known.get("root", "runs/study")),
+        overrides=tuple(overrides),
+    )
+    return study, dry
+
+
+def command(study: Study, train_py: Path) -> list[str]:
+    """The Hydra multirun of ``recipes/train.py`` that runs the study's jobs, ``lanes`` at a time."""
+    words = [
+        sys.executable,
+        str(train_py),
+        "-m",
+        f"recipe={study.recipe}",
+        f"seed={','.join(map(str, study.seeds))}",
+        f"output_dir={study.folder}/${{model.name}}__${{seed}}",
+        "resume=true",
+        "progress=false",
+        "hydra/launcher=joblib",
+        f"hydra.launcher.n_jobs={study.lanes}",
+        f"hydra.sweep.dir={study.folder}/multirun",
+    ]
+    if study.models:
+        words.append(f"model={','.join(study.models)}")
+    if not any(o.startswith("logger.backend=") for o in study.overrides):
+        words.append("logger.backend=csv")  # many runs at once: plain CSV scalars unless the study asks for wandb
+    return words + list(study.overrides)
+
+
+def recipe_model(study: Study, train_py: Path) -> str:
+    """The model the recipe (with the study's overrides) trains: its composed ``model.name``.
+
+    Raises:
+        ValueError: the recipe or an override does not compose (Hydra's message).
+    """
+    import yaml
+
+    out = subprocess.run(
+        [sys.executable, str(train_py), f"recipe={study.recipe}", *study.overrides, "--cfg", "job"],
+        capture_output=True,
+        text=True,
+    )
+    if out.returncode:
+        skip = ("pybullet build time", "provider=", "HYDRA_FULL_ERROR", "Available options", "Config search path")
+        lines = [line.strip() for line in out.stderr.splitlines() if line.strip() and not line.strip().startswith(skip)]
+        raise ValueError(f"recipe={study.recipe} does not compose: {'; '.join(lines[:4])}")
+    return yaml.safe_load(out.stdout)["model"]["name"]
+
+
+def run_status(run: Path) -> str | None:
+    """``None`` for a finished run whose test flights are all written; else what is missing."""
+    if (run / ERROR_FILE).is_file():
+        return (run / ERROR_FILE).read_text().strip() or "failed"
+    if not (run / "result.json").is_file():
+        return "not finished (no result.json)"
+    import json
+
+    config = json.loads((run / "config.json").read_text())
+    plan, flights = config.get("plan") or {}, config.get("eval", {}).get("final_flights", 0)
+    folder = run / ("eval_best" if plan.get("checkpoint") == "best" else "eval")
+    missing = [s for s in plan.get("corridors", []) if flights and not (folder / f"{s}.records.json").is_file()]
+    return f"test flights missing: {', '.join(missing)}" if missing else None
+
+
+def summary_lines(run: Path) -> list[str]:
+    """One line per test corridor of a finished run: finish share, Eq. 2 and distance."""
+    import json
+
+    from torchrl_vaenav.config import PlanConfig
+    from torchrl_vaenav.evaluation.metrics import summarise
+    from torchrl_vaenav.evaluation.plan import EVAL_FOLDERS
+    from torchrl_vaenav.evaluation.records import records_from_json
+
+    plan = PlanConfig(**(json.loads((run / "config.json").read_text()).get("plan") or {}))
+    lines = []
+    for stem in plan.corridors:
+        path = run / EVAL_FOLDERS[plan.checkpoint] / f"{stem}.records.json"
+        records = next(iter(records_from_json(path.read_text(), source=str(path)).values()))
+        s = summarise(records, len(records[0].layout))
+        lines.append(
+            f"  {stem:<12} finish {100 * s['success_rate']:5.1f}%  Eq. 2 {100 * s['average_avoidance_rate']:5.1f}%  "
+            f"distance {s['average_distance_m']:4.1f} m  ({s['flights']} flights of {plan.checkpoint}.pt)"
+        )
+    return lines
+
+
+def run_study(study: Study, *, train_py: Path, progress: bool = True) -> int:
+    """Run the study's multirun (the joblib lanes) while a progress bar counts finished runs; then one status per
+    run. Returns 0 when every run finished with all its test flights, else 1."""
+    runs = study.run_dirs(recipe_model(study, train_py))
+    study.folder.mkdir(parents=True, exist_ok=True)
+    log = study.folder / "study.log"
+    env = dict(os.environ)
+    if study.lanes > 1:  # one torch thread per lane: two lanes keep two cores busy without oversubscribing them
+        env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    words = command(study, train_py)
+    print(f"study {study.recipe}: {len(runs)} run(s) in {study.folder}, {study.lanes} at a time; log: {log}")
+    with open(log, "a") as out:
+        out.write(f"\n$ {shlex.join(words)}\n")
+        out.flush()
+        job = subprocess.Popen(words, stdout=out, stderr=subprocess.STDOUT, env=env)
+        with tqdm(total=len(runs), desc=f"study {study.recipe}", unit="run", disable=not progress) as bar:
+            while job.poll() is None:
+                time.sleep(POLL_S)
+                bar.update(sum(run_status(r) is None for r in runs) - bar.n)
+            bar.update(sum(run_status(r) is None for r in runs) - bar.n)
+    failed = []
+    for run in runs:
+        status = run_status(run)
+        print(f"{run}: {'finished' if status is None else status}")
+        if status is None:
+            print("\n".join(summary_lines(run)))
+        else:
+            failed.append(run)
+    if failed:
+        if job.returncode:
+            print(f"the multirun exited with status {job.returncode}; the end of {log}:\n{_tail(log)}", file=sys.stderr)
+        print(
+            f"\n{len(failed)} of {len(runs)} run(s) failed or are incomplete: {', '.join(r.name for r in failed)}; "
+            f"see {log}. The same command resumes them.",
+            file=sys.stderr,
+        )
+        return 1
+    if job.returncode:
+        print(f"the multirun exited with status {job.returncode}; see {log}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _tail(path: Path, lines: int = 15) -> str:
+    return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+
+
+def main(argv: list[str] | None = None) -> int:
+    from torchrl_vaenav.__main__ import recipe_path
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(usage())
+        return 0 if argv else 2
+    try:
+        study, dry = parse(argv)
+    except ValueError as err:
+        print(f"error: {err}\n\nsee: python -m torchrl_vaenav study --help", file=sys.stderr)
+        return 2
+    train_py = recipe_path("train")
+    try:
+        model = recipe_model(study, train_py)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if dry:
+        print(shlex.join(command(study, train_py)))
+        print("\n".join(str(r) for r in study.run_dirs(model)))
+        return 0
+    return run_study(study, train_py=train_py)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
