@@ -44,7 +44,6 @@ from torchrl_vaenav.checkpoint import (
     load_vae,
     save_checkpoint,
     write_json_atomic,
-    write_text_atomic,
 )
 from torchrl_vaenav.config import TrainConfig, corridor_of, resolve_device, validate
 from torchrl_vaenav.envs.factory import EPISODE_REWARD, make_base_env, make_env, make_state_transforms
