@@ -70,3 +70,30 @@ def test_fly_video_without_the_mp4_writer_names_the_extra(tmp_path):
     assert not gif.exists()  # stopped before the flight
     bad = fly_video(SHIPPED / "agent.pt", "--mp4", tmp_path / "f.avi")
     assert bad.returncode == 2 and "--mp4 must end in .mp4" in bad.stderr
+
+
+BEST = ROOT / "artifacts" / "best"
+
+
+def test_the_best_pilot_finishes_its_first_test_flights():
+    """The shipped best pilot flies the train corridor to its end from the first test seeds."""
+    agent = load_agent(BEST / "agent.pt")
+    assert agent.config.plan.recipe == "spread" and agent.frames == 40_000
+    env = agent.make_env(seed=20_000)
+    records = fly_policy(env, agent.actor, [20_000, 20_001], progress=False)
+    env.close()
+    assert all(r.success and r.obstacles_passed == 9 for r in records)
+
+
+def test_the_best_pilots_card_states_what_its_test_flights_measured():
+    from torchrl_vaenav.evaluation import summarise
+    from torchrl_vaenav.evaluation.records import records_from_json
+
+    card = (BEST / "README.md").read_text()
+    for stem in ("train", "rearranged"):
+        (records,) = records_from_json((BEST / "eval" / f"{stem}.records.json").read_text()).values()
+        s = summarise(records, 9)
+        finished = sum(r.success for r in records)
+        row = next(line for line in card.splitlines() if line.startswith(f"| {stem} ("))
+        assert f"**{100 * s['success_rate']:.1f}%**" in row and f"({finished} of {len(records)})" in row
+        assert f"| {s['average_distance_m']:.1f} [" in row and f"| {100 * s['average_avoidance_rate']:.1f}% [" in row
