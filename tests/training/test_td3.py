@@ -154,7 +154,8 @@ def test_train_recipe(tmp_path, model):
     out = run_recipe(f"model={model}", "preset=smoke", f"output_dir={tmp_path}/{model}", *extra)
     assert out.returncode == 0, out.stderr[-3000:]
     assert f"{model}: 400 env frames" in out.stdout
-    assert "final evaluation (1 flights)" in out.stdout
+    for corridor in ("train", "rearranged"):  # the paper recipe's plan: latest.pt on both corridors
+        assert f"test flights of latest.pt on {corridor}: finish share " in out.stdout
 
 
 def test_train_recipe_rejects_bad_values(tmp_path):
