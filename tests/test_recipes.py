@@ -156,7 +156,7 @@ def test_bench_train_compiles_for_every_thread_count_the_run_uses(monkeypatch):
 
     from torchrl_vaenav.bench import train as bench_train
     from torchrl_vaenav.config import TrainConfig
-    from torchrl_vaenav.training.td3 import LANE_THREADS
+    from torchrl_vaenav.training.lanes import LANE_THREADS
 
     seen = []
 

@@ -242,7 +242,7 @@ def test_one_dump_follows_latest(tmp_path, monkeypatch):
         trainer.save()
         assert named("latest.pt") == seen[-1] and named("previous.pt") == seen[-2]
         assert (out / "previous.pt").read_bytes() == previous and _dumps(out) == [seen[-1]]
-        assert trainer._peak_disk_bytes > rb.dump_bytes(out), "the dump before was still there at the peak"
+        assert trainer.checkpoints.peak_disk_bytes > rb.dump_bytes(out), "the dump before was still there at the peak"
 
         # a dump that does not read back as the buffer is refused before latest.pt names it: latest.pt and
         # its dump stay as they were, and the new folder is deleted

@@ -19,7 +19,7 @@ from torchrl_vaenav.models import ConvVAE, model_spec
 from torchrl_vaenav.run_logs import read_scalars
 from torchrl_vaenav.training import Trainer, buffer_keys, make_env, train
 from torchrl_vaenav.training.buffer import refresh_states, stored
-from torchrl_vaenav.training.td3 import MAX_SKIPPED_IN_A_ROW
+from torchrl_vaenav.training.lanes import MAX_SKIPPED_IN_A_ROW
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -75,7 +75,7 @@ def test_training_updates_the_env_encoder_and_logs(tmp_path):
     assert {"train/loss_qvalue", "train/vae_loss_reconstruction", "eval/average_avoidance_rate"} <= set(scalars)
     assert (Path(cfg.output_dir) / "latest.pt").exists() and (Path(cfg.output_dir) / "best.pt").exists()
     # every training flight's obstacles passed, counted per slot in summary.json and drawn
-    passed = trainer.history["flight_passed"]
+    passed = trainer.history.flight_passed
     assert len(passed) == result.counters.flights > 0
     counts = json.loads((Path(cfg.output_dir) / "summary.json").read_text())["training_flights_by_obstacle"]
     assert counts["reached"][0] == len(passed) and counts["passed"][0] == sum(p >= 1 for p in passed)
@@ -213,7 +213,7 @@ def test_a_signal_during_an_update_lets_that_update_finish_then_saves(tmp_path, 
     cfg = smoke(tmp_path, "single", **{"eval.final_flights": 0})
     cfg.collector.total_frames = 100000
     trainer = Trainer(cfg)
-    update, started, finished = trainer._td3_update, [], []
+    update, started, finished = trainer.lanes.td3.update, [], []
 
     def interrupted_update():
         started.append(1)
@@ -223,7 +223,7 @@ def test_a_signal_during_an_update_lets_that_update_finish_then_saves(tmp_path, 
         finished.append(1)
         return out
 
-    monkeypatch.setattr(trainer, "_td3_update", interrupted_update)
+    monkeypatch.setattr(trainer.lanes.td3, "update", interrupted_update)
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}  # Ray, once started, has its own
     try:
         result = trainer.run()
@@ -244,21 +244,19 @@ def test_wandb_offline_run_directory(tmp_path):
 
 
 def test_non_finite_vae_updates_are_skipped_then_stop_training(tmp_path):
-    from torchrl_vaenav.training.td3 import MAX_SKIPPED_IN_A_ROW, Trainer
-
     trainer = Trainer(smoke(tmp_path, "stm", **{"eval.final_flights": 0}))
     try:
         trainer.run()
         before = {k: v.clone() for k, v in trainer.vae.state_dict().items()}
         depth = stored(trainer.buffer)[keys.DEPTH]
         depth.fill_(float("nan"))  # a poisoned batch: the loss is NaN
-        trainer._vae_update()
+        trainer.lanes.vae.update()
         assert trainer.counters.vae_skipped == 1
         for k, v in trainer.vae.state_dict().items():
             assert torch.equal(v, before[k]), k  # the weights did not take the NaN step
         with pytest.raises(FloatingPointError, match=f"not finite for {MAX_SKIPPED_IN_A_ROW} updates in a row"):
             for _ in range(MAX_SKIPPED_IN_A_ROW):
-                trainer._vae_update()
+                trainer.lanes.vae.update()
     finally:
         trainer.close()
 
@@ -301,14 +299,14 @@ def test_a_non_finite_gradient_of_a_finite_loss_is_skipped(tmp_path):
         param = trainer.optimizers["critic"].param_groups[0]["params"][0]
         param.register_hook(lambda grad: torch.full_like(grad, float("inf")))  # the loss itself stays finite
         before, skipped = _critic_state(trainer), trainer.counters.td3_skipped
-        out = trainer._td3_update()
+        out = trainer.lanes.td3.update()
         assert torch.isfinite(out["loss_qvalue"]) and trainer.counters.td3_skipped == skipped + 1
         for was, now in zip(before, _critic_state(trainer), strict=True):
             assert torch.equal(was, now), "the critic's weights and Adam moments did not take the inf step"
         assert all(p.grad is None or not p.grad.any() for p in trainer.optimizers["critic"].param_groups[0]["params"])
         with pytest.raises(FloatingPointError, match="TD3 loss or its gradient was not finite for 50 updates in a row"):
             for _ in range(MAX_SKIPPED_IN_A_ROW):
-                trainer._td3_update()
+                trainer.lanes.td3.update()
     finally:
         trainer.close()
 
@@ -331,7 +329,7 @@ def test_a_non_finite_optimizer_state_is_never_saved(tmp_path):
 
 
 def test_keep_previous_without_hard_links_copies_durably(tmp_path, monkeypatch):
-    from torchrl_vaenav.training.td3 import _keep_previous
+    from torchrl_vaenav.training.run_checkpoint import keep_previous
 
     def no_links(src, dst):
         raise OSError("hard links are not supported here")
@@ -340,7 +338,7 @@ def test_keep_previous_without_hard_links_copies_durably(tmp_path, monkeypatch):
     latest, previous = tmp_path / "latest.pt", tmp_path / "previous.pt"
     latest.write_bytes(b"checkpoint")
     flushed = record_fsyncs(monkeypatch)
-    _keep_previous(latest, previous)
+    keep_previous(latest, previous)
     assert previous.read_bytes() == b"checkpoint" and durable(previous, flushed)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["latest.pt", "previous.pt"]
 
@@ -441,8 +439,10 @@ def test_freezing_the_vae_refreshes_the_buffer_once_the_updates_are_done(tmp_pat
     cfg = smoke(tmp_path, "stm", **{"eval.final_flights": 0, "vae.freeze_after": 4, "vae.concurrent": True})
     trainer = Trainer(cfg)
     refreshed_at = []
-    refresh = trainer._refresh
-    monkeypatch.setattr(trainer, "_refresh", lambda: (refreshed_at.append(trainer.counters.vae_updates), refresh()))
+    refresh = trainer.lanes.vae.refresh
+    monkeypatch.setattr(
+        trainer.lanes.vae, "refresh", lambda: (refreshed_at.append(trainer.counters.vae_updates), refresh())
+    )
     result = trainer.run()
     trainer.close()
     # the warm-up (2 updates) ends with a refresh; the batch that passes 4 updates freezes the VAE and refreshes
@@ -459,9 +459,9 @@ def test_concurrent_vae_updates_wait_only_for_a_warm_up(tmp_path, monkeypatch, w
     cfg = smoke(tmp_path, "stm", **{"eval.final_flights": 0, "vae.concurrent": True, "vae.warmup_updates": warmup})
     trainer = Trainer(cfg)
     threads = []
-    phase = trainer._vae_phase
+    phase = trainer.lanes.vae.phase
     monkeypatch.setattr(
-        trainer, "_vae_phase", lambda *a: (threads.append(threading.current_thread().name), phase(*a))[1]
+        trainer.lanes.vae, "phase", lambda *a: (threads.append(threading.current_thread().name), phase(*a))[1]
     )
     result = trainer.run()
     trainer.close()
@@ -478,7 +478,7 @@ def test_train_recipe_writes_valid_json_before_any_evaluation(tmp_path, monkeypa
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import open_dict
 
-    from torchrl_vaenav.training.td3 import Counters, Timing, TrainResult
+    from torchrl_vaenav.training.bookkeeping import Counters, Timing, TrainResult
 
     sys.path.insert(0, str(ROOT / "recipes"))
     try:

@@ -213,7 +213,7 @@ def test_periodic_evaluation_flies_each_of_eval_layouts(tmp_path):
     trainer = Trainer(smoke(tmp_path, "single", **overrides))
     try:
         trainer.run()
-        last = trainer.history["eval"][-1]
+        last = trainer.history.eval[-1]
         assert sorted(last["layouts"]) == ["random", "train"] and last["flights"] == 4
         train, random = last["layouts"]["train"], last["layouts"]["random"]
         assert train["flights"] == random["flights"] == 2
@@ -236,7 +236,7 @@ def test_periodic_evaluation_flies_each_of_eval_layouts(tmp_path):
     ("layouts", "match"),
     [
         (["train", "rearranged"], "'rearranged' is a test corridor"),
-        (["train", "7-5-8"], r"eval\.layouts: unknown '7-5-8'; accepted: \['train', 'shuffled', 'random'\]"),
+        (["train", "maze"], r"eval\.layouts: unknown test corridor 'maze'"),
         ([], "eval.layouts must be a non-empty list"),
         (["train", "train"], "eval.layouts names a corridor twice"),
     ],

@@ -28,7 +28,7 @@ from torchrl_vaenav.bench.update import synthetic_batch
 from torchrl_vaenav.config import TrainConfig
 from torchrl_vaenav.envs.factory import make_env
 from torchrl_vaenav.training import Trainer
-from torchrl_vaenav.training.td3 import LANE_THREADS
+from torchrl_vaenav.training.lanes import LANE_THREADS
 
 
 def _collection_split(cfg: TrainConfig, vae, steps: int = 200) -> dict:

@@ -22,7 +22,8 @@ from torchrl_vaenav.config import TrainConfig
 from torchrl_vaenav.models import make_agent, model_spec
 from torchrl_vaenav.models.factory import make_front
 from torchrl_vaenav.training.buffer import STEPS, loss_keys
-from torchrl_vaenav.training.td3 import POLICY_DELAY, make_loss, make_optimizers
+from torchrl_vaenav.training.lanes import POLICY_DELAY
+from torchrl_vaenav.training.td3 import make_loss, make_optimizers
 
 PIXELS_SHAPE = (3, 72, 178)
 
@@ -86,7 +87,7 @@ def run(
         value.backward()
         optimizer.step()
 
-    def update():  # as Trainer._td3_update, without its finiteness checks
+    def update():  # as TD3Lane.update, without its finiteness checks
         count[0] += 1
         step(optimizers["critic"], loss.value_loss(sample)[0])
         if count[0] % POLICY_DELAY == 0:

@@ -7,10 +7,10 @@ Flying a trained agent needs none of this: :func:`torchrl_vaenav.agent_io.load_a
 from torchrl_vaenav.agent_io import LoadedAgent, load_agent
 from torchrl_vaenav.envs.factory import make_env
 from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle, depth_figure
+from torchrl_vaenav.training.bookkeeping import TrainResult
 from torchrl_vaenav.training.buffer import buffer_keys, loss_keys, make_replay_buffer, refresh_states
 from torchrl_vaenav.training.td3 import (
     Trainer,
-    TrainResult,
     make_collector,
     make_loss,
     make_optimizers,
