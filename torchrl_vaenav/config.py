@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from torchrl_vaenav.models.factory import MODELS
+from torchrl_vaenav.models.factory import MODELS, resolve_trunk
 from torchrl_vaenav.sim.config import FINISHES, SimConfig
 from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, parse_order
 
@@ -60,6 +60,9 @@ class ModelConfig:
 
     name: str = "stm"
     frames: int = 4
+    # mobilenet: one MobileNetV2 shared by actor and critics ("shared", SharedTrunkTD3Loss) or one per network
+    # ("separate"); null is the model's default (shared for mobilenet, separate for the latent models)
+    trunk: str | None = None
 
 
 @dataclass
@@ -288,6 +291,7 @@ def validate(cfg: TrainConfig, *, check_files: bool = True) -> TrainConfig:
     if not isinstance(cfg.model.name, str) or cfg.model.name not in MODELS:
         raise ValueError(f"model.name: unknown model {cfg.model.name!r}; accepted: {list(MODELS)}")
     _positive("model.frames", cfg.model.frames, integer=True)
+    resolve_trunk(cfg.model.name, cfg.model.trunk)  # raises for an unknown trunk or "shared" on a latent model
     _validate_vae(cfg.vae, check_files=check_files)
     _validate_collector(cfg.collector)
     _positive("replay_buffer.capacity", cfg.replay_buffer.capacity, integer=True)

@@ -10,6 +10,7 @@ IMU = "imu"  # float32 [10]: velocity xyz, acceleration xyz, quaternion w x y z
 LATENT = "latent"  # float32 [32], the VAE posterior mean
 STATE = "state"  # what the actor and the critic read
 ACTION = "action"  # float32 [2]: (vy, vz) in [-1, 1]
+FEATURES = "features"  # float32 [32]: a shared front's output, what the heads of SharedTrunkTD3Loss read
 
 DISTANCE = "distance"  # float32 [1], m flown along x
 OBSTACLES_PASSED = "obstacles_passed"  # int64 [1]

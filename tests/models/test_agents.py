@@ -43,7 +43,8 @@ def test_builder_shapes(model):
 @pytest.mark.parametrize("model", ["single", "continuous", "stm", "mobilenet"])
 def test_one_td3_update_changes_what_it_should(model):
     torch.manual_seed(0)
-    actor, qvalue = make_agent(model, SPEC)
+    # TD3Loss trains separate fronts (mobilenet's default, one shared trunk: tests/objectives/test_shared_trunk.py)
+    actor, qvalue = make_agent(model, SPEC, trunk="separate")
     td = transitions(model, 4 if model == "mobilenet" else 16)
     actor(td[:1].clone())
     loss = TD3Loss(

@@ -41,6 +41,13 @@ def main(argv: list[str] | None = None) -> None:
     )
     tr.add_argument("--repeats", type=int, default=3, help="with --ref: runs of each (the median is compared)")
     tr.add_argument(
+        "--trunk",
+        choices=["shared", "separate"],
+        default=None,
+        help="model.trunk (mobilenet: one MobileNetV2 for actor and critics, or one each; default: the model's); "
+        "with --ref, for this checkout only",
+    )
+    tr.add_argument(
         "--compile",
         action="store_true",
         help="optim.compile=true (CompiledTD3Loss), compiled before the timed run (the seconds it took are printed); "
@@ -59,6 +66,9 @@ def main(argv: list[str] | None = None) -> None:
     up.add_argument("--iters", type=int, default=40, help="calls per timed repeat")
     up.add_argument("--repeats", type=int, default=5, help="timed repeats per figure (the median is printed)")
     up.add_argument("--compile", action="store_true", help="optim.compile=true (CompiledTD3Loss)")
+    up.add_argument(
+        "--trunk", choices=["shared", "separate"], default=None, help="model.trunk (default: the model's own)"
+    )
     co = sub.add_parser("collect", help="collection frames/s: 1 env, N batched envs (encode in main/worker), Ray")
     co.add_argument("--model", default="stm", help="single, continuous, stm or mobilenet")
     co.add_argument("--frames", type=int, default=1000, help="frames timed per measurement (after one warm-up batch)")
@@ -121,12 +131,13 @@ def main(argv: list[str] | None = None) -> None:
             this_only = dict(
                 compile=args.compile,
                 frozen_vae=args.frozen_vae,
+                trunk=args.trunk,
                 workers=options.pop("workers"),
                 encode=options.pop("encode"),
             )
             result = compare(args.ref, repeats=args.repeats, this_only=this_only, **options)
         else:
-            result = run(compile=args.compile, frozen_vae=args.frozen_vae, **options)
+            result = run(compile=args.compile, frozen_vae=args.frozen_vae, trunk=args.trunk, **options)
     elif args.what == "update":
         from torchrl_vaenav.bench.update import run
         from torchrl_vaenav.config import TrainConfig
@@ -149,6 +160,7 @@ def main(argv: list[str] | None = None) -> None:
             iters=args.iters,
             repeats=args.repeats,
             compile=args.compile,
+            trunk=args.trunk,
         )
     elif args.what == "collect":
         from torchrl_vaenav.bench.collect import run

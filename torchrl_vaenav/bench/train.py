@@ -27,6 +27,7 @@ from torchrl_vaenav import keys
 from torchrl_vaenav.bench.update import synthetic_batch
 from torchrl_vaenav.config import TrainConfig
 from torchrl_vaenav.envs.factory import make_env
+from torchrl_vaenav.models import resolve_trunk
 from torchrl_vaenav.training import Trainer
 from torchrl_vaenav.training.lanes import LANE_THREADS
 
@@ -93,10 +94,12 @@ def run(
     batch_size: int | None = None,
     compile: bool = False,
     frozen_vae: str | None = None,
+    trunk: str | None = None,
 ) -> dict:
     with tempfile.TemporaryDirectory() as out:
         cfg = TrainConfig()
         cfg.model.name = model
+        cfg.model.trunk = trunk
         cfg.output_dir = out
         cfg.collector.init_random_frames = init
         cfg.collector.total_frames = init + frames
@@ -143,6 +146,7 @@ def run(
         "encode": encode,
         "compile": compile,
         "compile_seconds": compile_seconds,
+        "trunk": resolve_trunk(model, trunk),
         "frozen_vae": frozen_vae,
         "env_frames_per_s": round(fps, 1),
         "td3_updates_per_s": round(c.td3_updates / t.td3, 1) if t.td3 else None,
@@ -183,7 +187,8 @@ def _compile(trainer: Trainer) -> float:
 
 COMPARED = ("env_frames_per_s", "ms_per_td3_update", "ms_per_vae_update")
 BOUND = ("frames_per_s_bound", "share_of_bound")  # printed by this checkout's runs only (an older one may lack them)
-KEPT = (*COMPARED, "td3_updates", "vae_updates", *BOUND, "core_seconds")  # of each run, where the run printed it
+# of each run, where the run printed it
+KEPT = (*COMPARED, "td3_updates", "vae_updates", "trunk", *BOUND, "core_seconds")
 
 
 def _run_in(checkout: Path, options: dict) -> dict:
@@ -204,8 +209,8 @@ def _run_in(checkout: Path, options: dict) -> dict:
 
 def compare(ref: str, *, repeats: int = 3, this_only: dict | None = None, **options) -> dict:
     """``run(**options)`` from the reference checkout ``ref`` and from this one (with ``this_only`` added, e.g.
-    ``compile`` or ``frozen_vae``, which an older checkout does not have), alternating, ``repeats`` times each;
-    the medians of each figure and this checkout's ratio to the reference."""
+    ``compile``, ``frozen_vae`` or ``trunk``, which an older checkout does not have), alternating, ``repeats``
+    times each; the medians of each figure and this checkout's ratio to the reference."""
     this_only = {k: v for k, v in (this_only or {}).items() if v is not None and v is not False}
     ref_dir, here = Path(ref).resolve(), Path(__file__).resolve().parents[2]
     if not (ref_dir / "torchrl_vaenav" / "bench").is_dir():

@@ -19,7 +19,7 @@ from torchrl.data import Bounded
 
 from torchrl_vaenav import keys
 from torchrl_vaenav.config import TrainConfig
-from torchrl_vaenav.models import make_agent, model_spec
+from torchrl_vaenav.models import make_agent, model_spec, resolve_trunk
 from torchrl_vaenav.models.factory import make_front
 from torchrl_vaenav.training.buffer import STEPS, loss_keys
 from torchrl_vaenav.training.lanes import POLICY_DELAY
@@ -68,15 +68,23 @@ def synthetic_batch(model: str, batch: int, *, frames: int = 4, n_steps: int = 1
 
 
 def run(
-    *, model: str = "stm", batch: int = 128, threads: int = 1, iters: int = 40, repeats: int = 5, compile: bool = False
+    *,
+    model: str = "stm",
+    batch: int = 128,
+    threads: int = 1,
+    iters: int = 40,
+    repeats: int = 5,
+    compile: bool = False,
+    trunk: str | None = None,
 ) -> dict:
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     cfg = TrainConfig()
     cfg.model.name = model
     cfg.optim.compile = compile
+    cfg.model.trunk = trunk
     action_spec = Bounded(-1.0, 1.0, shape=(2,))
-    actor, qvalue = make_agent(model, action_spec, frames=cfg.model.frames)
+    actor, qvalue = make_agent(model, action_spec, frames=cfg.model.frames, trunk=trunk)
     loss, target = make_loss(cfg, actor, qvalue, action_spec, torch.device("cpu"))
     optimizers = make_optimizers(cfg, loss, None)
     sample = synthetic_batch(model, batch, frames=cfg.model.frames, n_steps=cfg.optim.n_steps)
@@ -133,6 +141,7 @@ def run(
         "batch_size": batch,
         "torch_threads": threads,
         "compile": compile,
+        "trunk": resolve_trunk(model, trunk),
         "seconds_first_updates": round(first, 2),
         **{k: round(v, 3) for k, v in times.items()},
     }

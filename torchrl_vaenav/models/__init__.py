@@ -5,11 +5,13 @@ from torchrl_vaenav.models.factory import (
     IMU_DIM,
     LATENT_DIM,
     MODELS,
+    TRUNKS,
     ModelSpec,
     make_agent,
     make_exploration,
     make_front,
     model_spec,
+    resolve_trunk,
 )
 from torchrl_vaenav.models.vae import ConvVAE, Decoder, Encoder
 
@@ -17,6 +19,7 @@ __all__ = [
     "IMU_DIM",
     "LATENT_DIM",
     "MODELS",
+    "TRUNKS",
     "Actor",
     "ConvVAE",
     "Critic",
@@ -30,4 +33,5 @@ __all__ = [
     "make_exploration",
     "make_front",
     "model_spec",
+    "resolve_trunk",
 ]

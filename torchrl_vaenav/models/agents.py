@@ -12,8 +12,11 @@ Fronts: ``single`` is the identity on the 32-d latent; ``continuous`` and ``stm`
 LSTM (hidden 8) over the 4 stacked frames and flatten its 4 outputs to 32 (``torch.nn.LSTM``; TD3Loss
 runs the twin critics of these models in a loop, as ``vmap`` has no batching rule for its kernel);
 ``mobilenet`` is torchvision's MobileNetV2, untrained, with ``k = 32`` outputs, on raw pixels, in the
-channels-last memory format (its twin critics also run in a loop: see ``ModelSpec.vmap_critics``). Actor and
-critic get separate fronts.
+channels-last memory format (its twin critics also run in a loop: see ``ModelSpec.vmap_critics``). The latent
+models' actor and critic get separate fronts; ``mobilenet``'s share one by default (``ModelSpec.trunk``: one
+MobileNetV2 trained by the critic's loss, read detached by the actor's, as in SAC-AE and DrQ; see
+:class:`~torchrl_vaenav.objectives.SharedTrunkTD3Loss`). ``head()`` gives the fully connected part of either
+network alone, on the front's 32 features, with the same parameters.
 """
 
 from __future__ import annotations
@@ -106,27 +109,37 @@ class MobileNetFront(nn.Module):
 
 
 class Actor(nn.Module):
-    """``state`` -> 2 pre-tanh action values."""
+    """``state`` -> 2 pre-tanh action values. ``mlp``: the fully connected layers to use (default: new ones)."""
 
-    def __init__(self, front: nn.Module, hidden: Sequence[int] = ACTOR_HIDDEN) -> None:
+    def __init__(self, front: nn.Module, hidden: Sequence[int] = ACTOR_HIDDEN, *, mlp: nn.Module | None = None) -> None:
         super().__init__()
         self.front = front
-        self.mlp = _mlp([front.features, *hidden, 2])
+        self.mlp = _mlp([front.features, *hidden, 2]) if mlp is None else mlp
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         return self.mlp(self.front(state))
 
+    def head(self) -> Actor:
+        """This actor's fully connected layers (the same parameters) on the front's features ``[..., k]``."""
+        return Actor(IdentityFront(self.front.features), mlp=self.mlp)
+
 
 class Critic(nn.Module):
-    """``(state, action)`` -> Q ``[..., 1]``."""
+    """``(state, action)`` -> Q ``[..., 1]``. ``mlp``: the fully connected layers to use (default: new ones)."""
 
-    def __init__(self, front: nn.Module, hidden: Sequence[int] = CRITIC_HIDDEN) -> None:
+    def __init__(
+        self, front: nn.Module, hidden: Sequence[int] = CRITIC_HIDDEN, *, mlp: nn.Module | None = None
+    ) -> None:
         super().__init__()
         self.front = front
-        self.mlp = _mlp([front.features + 2, *hidden, 1])
+        self.mlp = _mlp([front.features + 2, *hidden, 1]) if mlp is None else mlp
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.mlp(torch.cat([self.front(state), action], dim=-1))
+
+    def head(self) -> Critic:
+        """This critic's fully connected layers (the same parameters) on ``(features [..., k], action)``."""
+        return Critic(IdentityFront(self.front.features), mlp=self.mlp)
 
 
 # ------------------------------------------------------------------------------- as tensor functions

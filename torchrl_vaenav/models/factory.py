@@ -34,6 +34,9 @@ class ModelSpec:
     stacked: bool
     paper: str
     front: str  # which network front reads the state: identity, lstm or mobilenet
+    # the default of model.trunk: "separate" (actor and critic each have their own front) or "shared" (one front,
+    # trained by the critic's loss and read detached by the actor's: SharedTrunkTD3Loss)
+    trunk: str = "separate"
 
     @property
     def uses_vae(self) -> bool:
@@ -67,8 +70,9 @@ MODELS: dict[str, ModelSpec] = {
     "single": ModelSpec("single", keys.STATE, (keys.LATENT,), False, "3.2 single image", "identity"),
     "continuous": ModelSpec("continuous", keys.STATE, (keys.LATENT,), True, "3.3 continuous images", "lstm"),
     "stm": ModelSpec("stm", keys.STATE, (keys.LATENT, keys.IMU), True, "3.4 short-term memory", "lstm"),
-    "mobilenet": ModelSpec("mobilenet", keys.PIXELS, (), False, "4.5 MobileNetV2 + TD3", "mobilenet"),
+    "mobilenet": ModelSpec("mobilenet", keys.PIXELS, (), False, "4.5 MobileNetV2 + TD3", "mobilenet", "shared"),
 }
+TRUNKS = ("shared", "separate")  # model.trunk's values (None: the model's own, ModelSpec.trunk)
 
 
 def model_spec(name: str) -> ModelSpec:
@@ -76,6 +80,22 @@ def model_spec(name: str) -> ModelSpec:
     if name not in MODELS:
         raise ValueError(f"unknown model {name!r}; accepted: {list(MODELS)}")
     return MODELS[name]
+
+
+def resolve_trunk(model: str, trunk: str | None = None) -> str:
+    """``trunk`` (``model.trunk``), or the model's default where it is ``None``; raises ``ValueError`` for another
+    value, and for ``shared`` on a model other than ``mobilenet`` (the latent models' fronts stay separate)."""
+    spec = model_spec(model)
+    if trunk is None:
+        return spec.trunk
+    if trunk not in TRUNKS:
+        raise ValueError(f"model.trunk must be one of {list(TRUNKS)} or null (the model's default), got {trunk!r}")
+    if trunk == "shared" and spec.front != "mobilenet":
+        raise ValueError(
+            f"model.trunk='shared' shares the MobileNetV2 of model.name='mobilenet'; {model!r} has separate "
+            f"{spec.front} fronts: set model.trunk=null or 'separate'"
+        )
+    return trunk
 
 
 def make_front(model: str, *, latent_dim: int = LATENT_DIM, imu_dim: int = IMU_DIM, frames: int = 4):
@@ -89,15 +109,19 @@ def make_front(model: str, *, latent_dim: int = LATENT_DIM, imu_dim: int = IMU_D
     return MobileNetFront()
 
 
-def make_agent(name: str, action_spec: TensorSpec, *, frames: int = 4):
+def make_agent(name: str, action_spec: TensorSpec, *, frames: int = 4, trunk: str | None = None):
     """Build ``(actor, qvalue)`` TensorDict modules for model ``name``.
 
     The actor is ``TensorDictSequential(TensorDictModule(Actor, [state], [param]), TanhModule(param ->
     action))`` as in TorchRL's TD3 recipe; the critic a ``ValueOperator`` writing ``state_action_value``.
+    ``trunk`` (:func:`resolve_trunk`): ``separate`` gives each its own front; ``shared`` one front object for
+    both (train them with :class:`~torchrl_vaenav.objectives.SharedTrunkTD3Loss`). The actor is the same network
+    either way, so a saved actor loads into either.
     """
     spec = model_spec(name)
     actor_net = Actor(make_front(name, frames=frames))
-    critic_net = Critic(make_front(name, frames=frames))
+    shared = resolve_trunk(name, trunk) == "shared"
+    critic_net = Critic(actor_net.front if shared else make_front(name, frames=frames))
     actor = TensorDictSequential(
         TensorDictModule(actor_net, in_keys=[spec.state_key], out_keys=[PARAM]),
         TanhModule(in_keys=[PARAM], out_keys=[keys.ACTION], spec=action_spec),

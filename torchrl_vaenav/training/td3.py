@@ -28,8 +28,8 @@ from torchrl_vaenav.envs.factory import make_base_env, make_env, make_state_tran
 from torchrl_vaenav.evaluation import fly_policy, summarise
 from torchrl_vaenav.evaluation.metrics import mean_over_corridors
 from torchrl_vaenav.evaluation.plan import CHECKPOINT_FILES, fly_plan
-from torchrl_vaenav.models import ConvVAE, ModelSpec, make_agent, make_exploration, model_spec
-from torchrl_vaenav.objectives import CompiledTD3Loss, VAELoss
+from torchrl_vaenav.models import ConvVAE, ModelSpec, make_agent, make_exploration, model_spec, resolve_trunk
+from torchrl_vaenav.objectives import CompiledTD3Loss, SharedTrunkTD3Loss, VAELoss
 from torchrl_vaenav.run_logs import RunLogger
 from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS
 from torchrl_vaenav.training import buffer as rb
@@ -83,7 +83,7 @@ def make_vae(cfg: TrainConfig, device: torch.device) -> ConvVAE | None:
 
 def make_td3_agent(cfg: TrainConfig, env, device: torch.device):
     """``(actor, qvalue, exploration policy)`` on ``device``, shapes materialised on one reset of ``env``."""
-    actor, qvalue = make_agent(cfg.model.name, env.action_spec, frames=cfg.model.frames)
+    actor, qvalue = make_agent(cfg.model.name, env.action_spec, frames=cfg.model.frames, trunk=cfg.model.trunk)
     with torch.no_grad():
         actor(env.reset())
     actor.to(device)
@@ -101,12 +101,15 @@ def make_td3_agent(cfg: TrainConfig, env, device: torch.device):
 
 def make_loss(cfg: TrainConfig, actor, qvalue, action_spec, device: torch.device) -> tuple[TD3Loss, SoftUpdate]:
     """TorchRL's ``TD3Loss`` (twin critic, target policy smoothing), or with ``optim.compile`` its subclass
-    :class:`~torchrl_vaenav.objectives.CompiledTD3Loss` (the same losses as compiled tensor functions), and its
-    ``SoftUpdate``."""
+    :class:`~torchrl_vaenav.objectives.CompiledTD3Loss` (the same losses as compiled tensor functions), or for a
+    shared front (``model.trunk``, mobilenet's default) :class:`~torchrl_vaenav.objectives.SharedTrunkTD3Loss`, and
+    its ``SoftUpdate``."""
     o = cfg.optim
     spec = model_spec(cfg.model.name)
     common = dict(action_spec=action_spec, num_qvalue_nets=2, policy_noise=o.policy_noise, noise_clip=o.noise_clip)
-    if o.compile:
+    if resolve_trunk(cfg.model.name, cfg.model.trunk) == "shared":
+        loss = SharedTrunkTD3Loss(actor, qvalue, loss_function="l2", **common)
+    elif o.compile:
         loss = CompiledTD3Loss(actor, qvalue, loss_function="l2", compile=True, **common)
     else:
         loss = TD3Loss(actor, qvalue, loss_function="l2", deactivate_vmap=not spec.vmap_critics, **common)
@@ -117,11 +120,14 @@ def make_loss(cfg: TrainConfig, actor, qvalue, action_spec, device: torch.device
 
 def make_optimizers(cfg: TrainConfig, loss: TD3Loss, vae: ConvVAE | None) -> dict[str, torch.optim.Optimizer]:
     """One Adam per part: ``actor``, ``critic`` and (for the VAE models) ``vae``; fused (one kernel over all the
-    parameters, on the CPU as on CUDA): a sixth of the for-loop Adam's time per step for the stm critics."""
+    parameters, on the CPU as on CUDA): a sixth of the for-loop Adam's time per step for the stm critics. A shared
+    front (``SharedTrunkTD3Loss``) is stepped by the critic's."""
     o = cfg.optim
+    shared = isinstance(loss, SharedTrunkTD3Loss)
+    critic = loss.critic_parameters() if shared else loss.qvalue_network_params.values(True, True)
     optimizers = {
         "actor": torch.optim.Adam(loss.actor_network_params.values(True, True), lr=o.actor_lr, fused=True),
-        "critic": torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=o.critic_lr, fused=True),
+        "critic": torch.optim.Adam(critic, lr=o.critic_lr, fused=True),
     }
     if vae is not None:
         optimizers["vae"] = torch.optim.Adam(vae.parameters(), lr=cfg.vae.lr, fused=True)
