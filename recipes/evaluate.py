@@ -19,9 +19,10 @@ import sys
 from pathlib import Path
 
 from torchrl_vaenav.agent_io import load_agent
-from torchrl_vaenav.config import TEST_SEED, error_line
+from torchrl_vaenav.config import error_line
 from torchrl_vaenav.evaluation import flight_summary_line, fly_policy, fly_reference, summarise
 from torchrl_vaenav.evaluation.plan import policy_name, write_corridor
+from torchrl_vaenav.plan_config import TEST_SEED
 from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, parse_order
 
 

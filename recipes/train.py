@@ -37,7 +37,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_vaenav.checkpoint import CheckpointError, write_json_atomic, write_text_atomic
-from torchrl_vaenav.config import TrainConfig, error_line, validate
+from torchrl_vaenav.config import NOT_LEARNING, TrainConfig, error_line, validate
 from torchrl_vaenav.evaluation.plan import fly_plan
 from torchrl_vaenav.evaluation.tables import flight_summary_line
 from torchrl_vaenav.run_logs import counters_record
@@ -72,6 +72,13 @@ def recipe_vae(name: str) -> str:
     return str(path)
 
 
+def unnamed_keys(*name_keys: str) -> list[str]:
+    """``${vaenav_unnamed_keys:seed,model,recipe}``: the keys a multirun job's folder name leaves out, Hydra's
+    ``override_dirname.exclude_keys``: those already in the run's name (``name_keys``), then the keys of
+    :data:`~torchrl_vaenav.config.NOT_LEARNING` that leave the run the same run (resume, device, ...)."""
+    return list(dict.fromkeys([*name_keys, *(key for key, same_run in NOT_LEARNING.items() if same_run)]))
+
+
 def register_schema() -> None:
     """The typed schema (``train_schema``, which train.yaml's defaults list starts from, so a wrong type or an
     unknown field fails at composition and ``--help`` shows every field) and the resolvers train.yaml uses."""
@@ -79,6 +86,7 @@ def register_schema() -> None:
     OmegaConf.register_new_resolver("vaenav_job_suffix", job_suffix, replace=True)
     OmegaConf.register_new_resolver("vaenav_sweep_group", sweep_group, replace=True)
     OmegaConf.register_new_resolver("vaenav_vae", recipe_vae, replace=True)
+    OmegaConf.register_new_resolver("vaenav_unnamed_keys", unnamed_keys, replace=True)
 
 
 def with_schema(task):

@@ -11,7 +11,8 @@ from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
-from torchrl_vaenav.config import TrainConfig, corridor_of, error_line, parse_bar, validate
+from torchrl_vaenav.config import TrainConfig, error_line, validate
+from torchrl_vaenav.plan_config import corridor_of, parse_bar
 
 ROOT = Path(__file__).resolve().parents[1]
 NAN, INF = math.nan, math.inf
@@ -52,6 +53,8 @@ BAD = [  # (field, value, message)
     ("model.name", "resnet", r"model\.name: unknown model 'resnet'; accepted: \['single'"),
     ("model.name", ["stm"], r"model\.name: unknown model \['stm'\]"),
     ("model.frames", 0, f"model.frames {INTEGER} > 0, got 0"),
+    ("model.trunk", "tied", r"model\.trunk must be one of \['shared', 'separate'\] or null"),
+    ("model.trunk", "shared", r"model\.trunk='shared' shares the MobileNetV2 of model\.name='mobilenet'; 'stm'"),
     ("model.frames", 4.0, f"model.frames {INTEGER} > 0, got 4.0"),
     ("vae.beta", -1.0, f"vae.beta {NUMBER} > 0"),
     ("vae.lr", NAN, f"vae.lr {NUMBER} > 0, got nan"),
@@ -75,8 +78,16 @@ BAD = [  # (field, value, message)
         0.5,
         r"collector\.exploration_final_scale \(0\.5\) must be at most collector\.exploration_scale \(0\.2\)",
     ),
-    ("eval.layouts", ["train", "rearranged"], "eval.layouts: 'rearranged' is a test corridor"),
-    ("eval.layouts", "train", r"eval\.layouts must be a non-empty list of \['train', 'shuffled', 'random'\] or null"),
+    ("eval.layouts", ["train", "rearranged"], "eval.layouts: 'rearranged' is a test corridor; a checkpoint chosen"),
+    ("eval.layouts", ["7-5-8-9-2-1-6-4-3"], r"'7-5-8-9-2-1-6-4-3' is a test corridor \(the rearranged corridor\)"),
+    (
+        "eval.layouts",
+        "train",
+        r"eval\.layouts must be a non-empty list of \['train', 'random', 'shuffled'\], random-<N>",
+    ),
+    ("eval.layouts", ["random-x"], r"eval\.layouts: unknown test corridor 'random-x'"),
+    ("eval.layouts", ["random-9..3"], r"eval\.layouts: the range 'random-9\.\.3' runs backwards"),
+    ("eval.layouts", ["random-1..3", "random-2"], r"eval\.layouts names a corridor twice"),
     ("optim.lr_final_scale", -0.1, f"optim.lr_final_scale {NUMBER} >= 0"),
     ("optim.lr_final_scale", 1.5, r"optim\.lr_final_scale must be a share in \[0, 1\] of the learning rates"),
     ("optim.mirror", 1.5, r"optim\.mirror must be a share in \[0, 1\] of each TD3 batch"),
@@ -134,6 +145,17 @@ BAD = [  # (field, value, message)
     ("plan.corridors", ["random"], r"plan\.corridors: test corridor 'random' is drawn anew at every flight"),
     ("plan.corridors", ["random-x"], r"plan\.corridors: unknown test corridor 'random-x'.*accepted: train"),
     ("plan.corridors", ["train", "train"], r"plan\.corridors names a corridor twice"),
+    ("plan.corridors", ["random-1..3", "random-3"], r"plan\.corridors names a corridor twice"),
+    ("plan.corridors", ["random-3..1"], r"plan\.corridors: the range 'random-3\.\.1' runs backwards"),
+    ("plan.flights", {"random-1": 30}, r"plan\.flights: 'random-1' names random-1, not a corridor of plan\.corridors"),
+    ("plan.flights", {"train": 0}, f"plan.flights\\['train'\\] {INTEGER} > 0, got 0"),
+    ("plan.flights", {"train": 2.5}, f"plan.flights\\['train'\\] {INTEGER} > 0, got 2.5"),
+    ("plan.flights", ["train"], r"plan\.flights must be a mapping"),
+    ("plan.sets", {"dev": ["random-1"]}, r"plan\.sets\.dev: random-1 is not a corridor of plan\.corridors"),
+    ("plan.sets", {"dev": []}, r"plan\.sets\.dev is empty"),
+    ("plan.sets", {"Dev": ["train"]}, r"plan\.sets: 'Dev' is not a set name"),
+    ("plan.sets", {"random": ["train"]}, r"plan\.sets: 'random' is not a set name.*none of \['train'"),
+    ("plan.sets", {"dev": ["train", "train"]}, r"plan\.sets\.dev names a corridor twice"),
     ("plan.seed", -1, f"plan.seed {SEED}, got -1"),
     ("plan.seeds", 0, f"plan.seeds {INTEGER} > 0, got 0"),
     ("plan.bars", ["train.finish > 0.9"], r"plan\.bars: cannot read 'train\.finish > 0\.9'; accepted: '<family>"),
@@ -141,6 +163,7 @@ BAD = [  # (field, value, message)
     ("plan.bars", ["train.finish >= 1.5"], r"plan\.bars: train\.finish is a share in \[0, 1\], got 1\.5"),
     ("plan.bars", ["random.finish >= 0.8"], r"plan\.bars: random holds on held-out random corridors; add random-<N>"),
     ("plan.bars", ["train.eq2 >= 0.9", "train.eq2 >= 0.8"], r"plan\.bars states train\.eq2 twice"),
+    ("plan.bars", ["fresh.eq2 >= 0.9"], r"plan\.bars \(corridor family or set\): unknown 'fresh'"),
     ("plan.departures", [""], r"plan\.departures must be a list of non-empty strings"),
 ]
 
@@ -188,6 +211,10 @@ def test_every_field_has_a_bad_value():
         ("logger.group", "sweep"),
         ("vae.freeze_after", None),
         ("eval.layouts", ["train", "shuffled", "random"]),
+        ("eval.layouts", ["random-3001..3020"]),
+        ("eval.layouts", ["train", "random-1001", "shuffled-4", "7-5-8"]),
+        ("plan.corridors", ["train", "random-5001..5010"]),
+        ("plan.corridors", ["rearranged", "random-1001"]),
         ("optim.lr_final_scale", 0.0),
         ("optim.mirror", 1.0),
     ],

@@ -6,14 +6,23 @@ them directly. :func:`validate` rejects impossible values with a message naming 
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
 
+from torchrl_vaenav.config_checks import MAX_SEED as MAX_SEED
+from torchrl_vaenav.config_checks import choice as _choice
+from torchrl_vaenav.config_checks import flag as _flag
+from torchrl_vaenav.config_checks import optional_positive as _optional_positive
+from torchrl_vaenav.config_checks import positive as _positive
+from torchrl_vaenav.config_checks import seed as _seed
+from torchrl_vaenav.config_checks import text as _text
 from torchrl_vaenav.models.factory import MODELS, resolve_trunk
+from torchrl_vaenav.plan_config import TEST_SEED as TEST_SEED
+from torchrl_vaenav.plan_config import PlanConfig, check_eval_layouts, check_split, validate_plan
+from torchrl_vaenav.plan_config import corridor_of as corridor_of
 from torchrl_vaenav.sim.config import FINISHES, SimConfig
 from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, parse_order
 
@@ -153,42 +162,13 @@ class EvalConfig:
     every_frames: int = 5_000
     flights: int = 10
     seed: int = 10_000  # test flights use seeds seed, seed + 1, ... (a non-negative integer)
-    final_flights: int = 100
-    # the corridors the periodic evaluation flies, `flights` each, best.pt chosen on their mean: train, shuffled
-    # and random (shuffled and random: a new corridor per flight, drawn from the flight's seed); null: the
-    # training layout. The rearranged corridor is a test corridor, never a selection one
+    final_flights: int = 100  # test flights per corridor of the plan (plan.flights may give a corridor others)
+    # the validation corridors: the periodic evaluation flies each `flights` times, best.pt chosen on their mean.
+    # train, shuffled and random (a new corridor per flight, drawn from the flight's seed), fixed corridors
+    # (random-<N>, shuffled-<N>, an order such as 7-5-8) or a range (random-3001..3020: twenty corridors); null: the
+    # training layout. Never the rearranged corridor nor one of plan.corridors (test corridors; train excepted)
     layouts: list[str] | None = None
     video: bool = False  # after the final evaluation: one test flight as <out>/eval/flight.gif, logged as a video
-
-
-PLAN_CHECKPOINTS = ("latest", "best")  # plan.checkpoint: latest.pt (the run's end) or best.pt (chosen on eval.layouts)
-BAR_FAMILIES = ("train", "rearranged", "random")  # plan.bars: the corridors a bar holds on (random: random-<N> pooled)
-BAR_METRICS = ("finish", "eq2", "distance")  # finish share, Equation 2, mean distance (m)
-TEST_SEED = 20_000  # the first test flight's seed: test flights never share a seed with the periodic evaluation
-
-
-@dataclass
-class PlanConfig:
-    """How a recipe's runs are judged: the test corridors flown after training, the checkpoint the figures read, and
-    the bars. A recipe (``recipes/config/recipe/<name>.yaml``) declares it before its runs start; the run's
-    ``config.json`` records it, and the report reads the bars from there. The test corridors choose nothing:
-    ``best.pt`` is chosen on the periodic evaluation's corridors (``eval.layouts``, seeds ``eval.seed`` ...)."""
-
-    recipe: str = "paper"  # the recipe's name (recipes/config/recipe/<name>.yaml); `paper` is TrainConfig's defaults
-    # which checkpoint the test flights fly and the figures read: latest (latest.pt, into <run>/eval/) or best
-    # (best.pt, into <run>/eval_best/)
-    checkpoint: str = "latest"
-    # the test corridors, eval.final_flights flights each from seeds `seed`, `seed + 1`, ...: train, rearranged, an
-    # explicit order such as 7-5-8, or random-<N> (the fixed random corridor drawn from seed N, held out from training)
-    corridors: list[str] = field(default_factory=lambda: ["train", "rearranged"])
-    seed: int = TEST_SEED  # the first test flight's seed (start jitter), a non-negative integer
-    # the bars, each "<family>.<metric> >= <least value>": family train, rearranged or random (the random-<N> corridors
-    # pooled); metric finish (share of flights that pass all nine obstacles), eq2 (Equation 2) or distance (m); each
-    # held by the IQM over the first `seeds` seeds. A list, so that a recipe inheriting another replaces its bars
-    bars: list[str] = field(default_factory=list)
-    seeds: int = 3  # the seeds the bars are held over (IQM of the first `seeds` seeds)
-    # what the recipe changes against the paper's method, one short phrase each (the docs' recipe table)
-    departures: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -213,49 +193,38 @@ class TrainConfig:
         return asdict(self)
 
 
-MAX_SEED = 2**63 - 1  # torch.manual_seed's and numpy's seeds both take any integer in 0..MAX_SEED
+# The keys of TrainConfig (a section: all its keys) that change how a run is named, logged, evaluated or computed,
+# not what it learns: the report leaves them out of a run's departures from the paper's method. True: runs that
+# differ only in it are one run (a resumed sweep finds its folders again whatever it sets), so a multirun job's
+# folder name leaves it out too (recipes/config/train.yaml's exclude_keys, through the vaenav_unnamed_keys resolver
+# of recipes/train.py); False: a sweep over it gives a folder per value (speed levers compared side by side).
+NOT_LEARNING = {
+    "seed": True,  # in the run's name
+    "output_dir": True,
+    "resume": True,
+    "progress": True,
+    "device": True,
+    "logger.group": True,
+    "logger.mode": True,
+    "logger.backend": False,
+    "logger.project": False,
+    "checkpoint_every": False,
+    "plan": False,  # the test flights and the bars: chosen by `recipe=...`, they change no training
+    "eval.final_flights": False,  # the test flights replace the run's final evaluation
+    "optim.compile": False,  # the same losses compiled (CompiledTD3Loss): same arithmetic
+    "collector.num_workers": False,  # how collection is spread over processes
+    "collector.encode": False,  # where the VAE encodes (main process or worker)
+}
 
 
-def _is_number(value) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _positive(name: str, value, *, integer: bool = False, allow_zero: bool = False) -> None:
-    """A finite number (an ``int`` when ``integer``) > 0, or >= 0 with ``allow_zero``; bools are refused."""
-    ok = (isinstance(value, int) and not isinstance(value, bool)) if integer else _is_number(value)
-    ok = ok and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        kind = "integer" if integer else "number"
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be a finite {kind} {bound}, got {value!r}")
-
-
-def _optional_positive(name: str, value) -> None:
-    if value is not None and not (isinstance(value, int) and not isinstance(value, bool) and value > 0):
-        raise ValueError(f"{name} must be a positive integer or null (None), got {value!r}")
-
-
-def _seed(name: str, value) -> None:
-    if not (isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_SEED):
-        raise ValueError(f"{name} must be a non-negative integer (0..2**63-1), got {value!r}")
-
-
-def _choice(name: str, value, accepted) -> None:
-    if not isinstance(value, str) or value not in accepted:
-        raise ValueError(f"{name}: unknown {value!r}; accepted: {list(accepted)}")
-
-
-def _text(name: str, value, *, optional: bool = False) -> None:
-    if optional and value is None:
-        return
-    if not isinstance(value, str) or not value.strip():
-        extra = " or null (None)" if optional else ""
-        raise ValueError(f"{name} must be a non-empty string{extra}, got {value!r}")
-
-
-def _flag(name: str, value) -> None:
-    if not isinstance(value, bool):
-        raise ValueError(f"{name} must be true or false, got {value!r}")
+def not_learning(key: str) -> bool:
+    """Whether ``key`` (``optim.compile``, ``plan.bars``, ``logger``) is, or lies under, a key of :data:`NOT_LEARNING`;
+    a section counts when all its keys do."""
+    if any(key == k or key.startswith(k + ".") for k in NOT_LEARNING):
+        return True
+    under = [k for k in NOT_LEARNING if k.startswith(key + ".")]
+    fields = getattr(TrainConfig(), key, None)
+    return bool(under) and hasattr(fields, "__dataclass_fields__") and len(under) == len(fields.__dataclass_fields__)
 
 
 def error_line(err: BaseException) -> str:
@@ -329,11 +298,12 @@ def validate(cfg: TrainConfig, *, check_files: bool = True) -> TrainConfig:
     _positive("eval.flights", cfg.eval.flights, integer=True)
     _seed("eval.seed", cfg.eval.seed)
     _positive("eval.final_flights", cfg.eval.final_flights, integer=True, allow_zero=True)
-    _validate_eval_layouts(cfg.eval.layouts)
+    check_eval_layouts(cfg.eval.layouts)
     _flag("eval.video", cfg.eval.video)
     if cfg.eval.video and not cfg.eval.final_flights:
         raise ValueError("eval.video=true records a flight after the final evaluation; it needs eval.final_flights > 0")
     validate_plan(cfg.plan)
+    check_split(cfg.eval.layouts, cfg.plan)
     if cfg.plan.checkpoint == "best" and cfg.eval.final_flights and cfg.eval.every_frames > cfg.collector.total_frames:
         raise ValueError(
             f"plan.checkpoint=best flies best.pt, which the periodic evaluation chooses; eval.every_frames "
@@ -458,26 +428,6 @@ def _validate_collector(col: CollectorConfig) -> None:
             )
 
 
-EVAL_LAYOUTS = ("train", "shuffled", "random")  # eval.layouts: the corridors a checkpoint may be selected on
-
-
-def _validate_eval_layouts(layouts) -> None:
-    if layouts is None:
-        return
-    if not isinstance(layouts, list | tuple) or not layouts:
-        raise ValueError(f"eval.layouts must be a non-empty list of {list(EVAL_LAYOUTS)} or null, got {layouts!r}")
-    for name in layouts:
-        if name == "rearranged":
-            raise ValueError(
-                "eval.layouts: 'rearranged' is a test corridor; a checkpoint chosen on it would be scored on its own "
-                f"selection corridor. Accepted: {list(EVAL_LAYOUTS)}"
-            )
-        if name not in EVAL_LAYOUTS:
-            raise ValueError(f"eval.layouts: unknown {name!r}; accepted: {list(EVAL_LAYOUTS)}")
-    if len(set(layouts)) != len(layouts):
-        raise ValueError(f"eval.layouts names a corridor twice: {list(layouts)}")
-
-
 def _validate_optim(optim: OptimConfig) -> None:
     for name in ("actor_lr", "critic_lr", "tau", "utd_ratio", "gamma"):
         _positive(f"optim.{name}", getattr(optim, name))
@@ -499,79 +449,3 @@ def _validate_optim(optim: OptimConfig) -> None:
                 f"optim.lr_final_scale must be a share in [0, 1] of the learning rates (they decay), got "
                 f"{optim.lr_final_scale!r}; null keeps them constant"
             )
-
-
-def corridor_of(stem: str) -> tuple[str | tuple[int, ...], int | None]:
-    """A test corridor's name -> ``(layout, layout_seed)``: ``train`` -> ``("train", None)``, ``random-1001`` ->
-    ``("random", 1001)``, ``7-5-8`` -> ``((7, 5, 8), None)``.
-
-    Raises:
-        ValueError: a name that is neither a fixed layout nor ``random-<N>`` / ``shuffled-<N>``.
-    """
-    accepted = "train, rearranged, an order of obstacle ids such as 7-5-8, or random-<N> / shuffled-<N> (N >= 0)"
-    if not isinstance(stem, str):
-        raise ValueError(f"a test corridor is a name ({accepted}), got {stem!r}")
-    match = re.fullmatch(r"(random|shuffled)-(\d+)", stem)
-    if match:
-        return match.group(1), int(match.group(2))
-    try:
-        layout = parse_order(stem)
-    except ValueError as err:
-        raise ValueError(f"unknown test corridor {stem!r}: {err}; accepted: {accepted}") from None
-    if layout in DRAWN_LAYOUTS:
-        raise ValueError(f"test corridor {stem!r} is drawn anew at every flight; name a fixed one: {accepted}")
-    return layout, None
-
-
-def parse_bar(text: str) -> tuple[str, str, float]:
-    """``"train.finish >= 0.9"`` -> ``("train", "finish", 0.9)``.
-
-    Raises:
-        ValueError: another shape, an unknown family or metric, or a share outside [0, 1].
-    """
-    accepted = f"'<family>.<metric> >= <value>', family in {list(BAR_FAMILIES)}, metric in {list(BAR_METRICS)}"
-    match = re.fullmatch(r"\s*(\w+)\.(\w+)\s*>=\s*([0-9.]+)\s*", text) if isinstance(text, str) else None
-    if match is None:
-        raise ValueError(f"plan.bars: cannot read {text!r}; accepted: {accepted}")
-    family, metric = match.group(1), match.group(2)
-    _choice("plan.bars (corridor family)", family, BAR_FAMILIES)
-    _choice(f"plan.bars ({text!r}: metric)", metric, BAR_METRICS)
-    try:
-        value = float(match.group(3))
-    except ValueError:
-        raise ValueError(f"plan.bars: {match.group(3)!r} in {text!r} is not a number") from None
-    if metric != "distance" and value > 1:
-        raise ValueError(f"plan.bars: {family}.{metric} is a share in [0, 1], got {value!r}")
-    return family, metric, value
-
-
-def validate_plan(plan: PlanConfig) -> PlanConfig:
-    """Check a recipe's evaluation plan; ``ValueError`` naming the field and what is accepted."""
-    _text("plan.recipe", plan.recipe)
-    _choice("plan.checkpoint", plan.checkpoint, PLAN_CHECKPOINTS)
-    if not isinstance(plan.corridors, list | tuple) or not plan.corridors:
-        raise ValueError(f"plan.corridors must be a non-empty list of test corridors, got {plan.corridors!r}")
-    for stem in plan.corridors:
-        try:
-            corridor_of(stem)
-        except ValueError as err:
-            raise ValueError(f"plan.corridors: {err}") from None
-    if len(set(plan.corridors)) != len(plan.corridors):
-        raise ValueError(f"plan.corridors names a corridor twice: {list(plan.corridors)}")
-    _seed("plan.seed", plan.seed)
-    _positive("plan.seeds", plan.seeds, integer=True)
-    if not isinstance(plan.bars, list | tuple):
-        raise ValueError(f"plan.bars must be a list of '<family>.<metric> >= <value>', got {plan.bars!r}")
-    seen = set()
-    for text in plan.bars:
-        family, metric, _ = parse_bar(text)
-        if (family, metric) in seen:
-            raise ValueError(f"plan.bars states {family}.{metric} twice")
-        seen.add((family, metric))
-        if family == "random" and not any(corridor_of(s)[0] == "random" for s in plan.corridors):
-            raise ValueError("plan.bars: random holds on held-out random corridors; add random-<N> to plan.corridors")
-        if family != "random" and family not in plan.corridors:
-            raise ValueError(f"plan.bars: {family} is not a corridor the plan flies; add it to plan.corridors")
-    if not isinstance(plan.departures, list | tuple) or not all(isinstance(d, str) and d for d in plan.departures):
-        raise ValueError(f"plan.departures must be a list of non-empty strings, got {plan.departures!r}")
-    return plan

@@ -176,10 +176,13 @@ def run_status(run: Path) -> str | None:
         return "not finished (no result.json)"
     import json
 
+    from torchrl_vaenav.plan_config import expand_corridors
+
     config = json.loads((run / "config.json").read_text())
     plan, flights = config.get("plan") or {}, config.get("eval", {}).get("final_flights", 0)
     folder = run / ("eval_best" if plan.get("checkpoint") == "best" else "eval")
-    missing = [s for s in plan.get("corridors", []) if flights and not (folder / f"{s}.records.json").is_file()]
+    stems = expand_corridors(plan.get("corridors", []))
+    missing = [s for s in stems if flights and not (folder / f"{s}.records.json").is_file()]
     return f"test flights missing: {', '.join(missing)}" if missing else None
 
 
@@ -187,14 +190,14 @@ def summary_lines(run: Path) -> list[str]:
     """One line per test corridor of a finished run: finish share, Eq. 2 and distance."""
     import json
 
-    from torchrl_vaenav.config import PlanConfig
     from torchrl_vaenav.evaluation.metrics import summarise
     from torchrl_vaenav.evaluation.plan import EVAL_FOLDERS
     from torchrl_vaenav.evaluation.records import records_from_json
+    from torchrl_vaenav.plan_config import PlanConfig, expand_corridors
 
     plan = PlanConfig(**(json.loads((run / "config.json").read_text()).get("plan") or {}))
     lines = []
-    for stem in plan.corridors:
+    for stem in expand_corridors(plan.corridors):
         path = run / EVAL_FOLDERS[plan.checkpoint] / f"{stem}.records.json"
         records = next(iter(records_from_json(path.read_text(), source=str(path)).values()))
         s = summarise(records, len(records[0].layout))

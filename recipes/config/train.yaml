@@ -30,5 +30,6 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        # in the run's name already, or not changing the run (resuming a sweep finds the same folders)
-        exclude_keys: [seed, model, recipe, output_dir, resume, progress, device, logger.group, logger.mode]
+        # in the run's name already (seed, model, recipe), or not changing the run (resuming a sweep finds the same
+        # folders): torchrl_vaenav.config.NOT_LEARNING's keys marked as the same run
+        exclude_keys: ${vaenav_unnamed_keys:seed,model,recipe}

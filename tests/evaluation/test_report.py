@@ -8,11 +8,12 @@ import pytest
 from omegaconf import OmegaConf
 from test_study import REARRANGED, TRAIN, fake_run, records
 
-from torchrl_vaenav.config import PlanConfig
+from torchrl_vaenav.evaluation import report
 from torchrl_vaenav.evaluation import report_bars as rb
 from torchrl_vaenav.evaluation.metrics import mean_over_corridors, summarise
 from torchrl_vaenav.evaluation.records import records_to_json
 from torchrl_vaenav.evaluation.study import collect_run, groups_of, load_study, run_summary, summary_table
+from torchrl_vaenav.plan_config import PlanConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -56,14 +57,6 @@ def test_every_legacy_group_names_a_curated_recipe():
     assert set(rb.LEGACY_RECIPES.values()) <= {p.stem for p in rb.recipe_folder().glob("*.yaml")}
 
 
-def test_hydra_leaves_out_of_run_names_only_keys_the_report_calls_bookkeeping():
-    """recipes/config/train.yaml's exclude_keys (keys that leave the run's folder name) are the run-name keys and
-    keys that change no training: each of the latter must be one the report does not list as a departure."""
-    keys = OmegaConf.load(ROOT / "recipes" / "config" / "train.yaml").hydra.job.config.override_dirname.exclude_keys
-    name_keys = {"seed", "model", "recipe"}  # runs/<recipe>__<model>__<seed>: in the name
-    assert [k for k in keys if k not in name_keys and not rb._not_learning(k)] == []
-
-
 def _plan_run(root, name, passed, *, plan):
     run = fake_run(root, name, "stm", passed)
     config = json.loads((run / "config.json").read_text())
@@ -88,7 +81,8 @@ def test_a_run_is_held_to_the_bars_its_config_records(tmp_path):
     groups = groups_of(load_study(tmp_path / "study"))
     plans = rb.group_plans(groups)
     assert plans["mine"].checkpoint == "best" and plans["mine"].seeds == 2
-    line, every = rb.recipe_lines("mine", groups["mine"], plans["mine"])
+    line, every, split = rb.recipe_lines("mine", groups["mine"], plans["mine"])
+    assert split.startswith("    - split: best.pt chosen on the training layout (train) (")
     # seeds 0 and 1 (the plan's 2): finish 75% and 50%, IQM of two = their mean 62.5%
     assert line.startswith("- mine, best.pt, IQM over seeds 0, 1: train corridor finish 62.5% (bar 75.0%: missed by")
     assert (
@@ -109,7 +103,11 @@ def test_a_legacy_run_is_held_to_its_curated_recipes_bars_and_a_retired_one_to_n
     groups = groups_of(load_study(tmp_path / "study"))
     plans = rb.group_plans(groups)
     assert list(plans) == ["stm_paper"] and plans["stm_paper"] == rb.recipe_plan("frozen")
-    (line,) = rb.recipe_lines("stm_paper", groups["stm_paper"], plans["stm_paper"])
+    line, split = rb.recipe_lines("stm_paper", groups["stm_paper"], plans["stm_paper"])
+    assert split == (
+        "    - split: latest.pt, the run's end (no checkpoint chosen); tested on train, rearranged, "
+        "which chose nothing."
+    )
     assert line.startswith(
         "- frozen (runs `stm_paper`), latest.pt, IQM over seeds 0, 1, 2: train corridor finish 75.0%"
     )
@@ -132,3 +130,49 @@ def test_every_table_gives_the_finish_share_beside_eq2(tmp_path):
 def test_verdicts_say_by_how_much_a_bar_is_missed():
     assert rb.verdict(0.90, 0.95, "eq2") == "missed by 5.0 points" and rb.verdict(0.95, 0.95, "finish") == "met"
     assert rb.verdict(28.2, 32.0, "distance") == "missed by 3.8 m"
+
+
+def test_a_plan_s_test_sets_are_reported_apart_each_pooled_with_the_split(tmp_path):
+    """A plan that splits its random corridors into a development set and a fresh test set: each set pooled (the
+    mean over its corridors), with finish, Eq. 2 and distance side by side, and what chose best.pt."""
+    plan = {
+        "recipe": "val",
+        "checkpoint": "best",
+        "corridors": ["train", "random-1001..1002", "random-5001..5002"],
+        "flights": {"random-5001..5002": 2},
+        "sets": {"dev": ["random-1001..1002"], "fresh": ["random-5001..5002"]},
+        "bars": ["train.finish >= 0.5", "dev.finish >= 0.5", "fresh.finish >= 0.8", "fresh.distance >= 34"],
+        "seeds": 1,
+    }
+    run = _plan_run(tmp_path / "runs", "val__0", [9, 9, 9, 9], plan=plan)
+    config = json.loads((run / "config.json").read_text())
+    config["eval"] = {"layouts": ["random-3001..3020"], "flights": 2, "seed": 10000}
+    (run / "config.json").write_text(json.dumps(config))
+    (run / "eval_best").mkdir()
+    passed = {"train": [9, 9, 9, 9], "random-1001": [9, 9, 0, 0], "random-1002": [9, 9, 9, 9]}
+    passed |= {"random-5001": [9, 0], "random-5002": [0, 0]}
+    for stem, flights in passed.items():
+        (run / "eval_best" / f"{stem}.records.json").write_text(records_to_json({"stm": records(flights)}))
+    collect_run(run, tmp_path / "study" / run.name)
+    groups = groups_of(load_study(tmp_path / "study"))
+    plans = rb.group_plans(groups)
+    line, split = rb.recipe_lines("val", groups["val"], plans["val"])
+    # dev: (50% + 100%) / 2 = 75% finish; fresh: (50% + 0%) / 2 = 25%; the random-<N> pool is left out (split in sets)
+    assert "; dev set (random-1001..1002) finish 75.0% (bar 50.0%: met), Eq. 2 " in line
+    assert "; fresh set (random-5001..5002) finish 25.0% (bar 80.0%: missed by 55.0 points), Eq. 2 " in line
+    assert "held-out random corridors" not in line and line.endswith("Bars met: 2 of 4.")
+    assert split == (
+        "    - split: best.pt chosen on random-3001..3020 (2 flights each, seeds 10000+); tested on train, "
+        "random-1001..1002, random-5001..5002 (2 flights each); set dev: random-1001..1002; set fresh: "
+        "random-5001..5002, which chose nothing."
+    )
+    table = rb.side_by_side(groups, plans)
+    (row,) = [r for r in table if r.startswith("| fresh set: finish IQM |")]
+    assert "25.0%" in row
+    (pooled,) = [r for r in table if r.startswith("| held-out random corridors: finish IQM |")]
+    assert pooled.endswith("| - |")
+    summary = run_summary(groups["val"][0], "best-fresh")
+    assert summary["flights"] == 4 and summary["corridors"] == 2
+    page = report._family_sections(groups)
+    assert "### Test set fresh: random-5001..5002 (pooled; beyond the paper): best.pt" in page
+    assert "### Test set dev: random-1001..1002 (pooled; beyond the paper): best.pt" in page

@@ -1,8 +1,9 @@
 """A run's test flights: one function flies a recipe's evaluation plan, for ``train()``'s end, the study driver and
 ``recipes/evaluate.py`` alike, with one seed set and one set of file names.
 
-A plan (:class:`~torchrl_vaenav.config.PlanConfig`) names the test corridors (``train``, ``rearranged``,
-``random-<N>``, ...), the checkpoint its figures read (``latest.pt`` into ``<run>/eval/``, ``best.pt`` into
+A plan (:class:`~torchrl_vaenav.plan_config.PlanConfig`) names the test corridors (``train``, ``rearranged``,
+``random-<N>``, ranges such as ``random-5001..5010``), their flights where they differ from ``eval.final_flights``
+(``plan.flights``), the checkpoint its figures read (``latest.pt`` into ``<run>/eval/``, ``best.pt`` into
 ``<run>/eval_best/``) and the first test flight's seed. Each corridor is written as ``<stem>.md``, ``<stem>.csv``,
 ``<stem>.records.json`` (every flight) and, when some flight failed, ``<stem>.ends.png``.
 """
@@ -15,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from torchrl_vaenav.checkpoint import write_text_atomic
-from torchrl_vaenav.config import PlanConfig, corridor_of
 from torchrl_vaenav.evaluation.compare import comparison_markdown, write_comparison_csv
 from torchrl_vaenav.evaluation.flights import fly_policy
 from torchrl_vaenav.evaluation.metrics import summarise
 from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json, records_to_json
+from torchrl_vaenav.plan_config import PlanConfig, corridor_of, plan_flights
 from torchrl_vaenav.sim.layouts import make_layout
 
 CHECKPOINT_FILES = {"latest": "latest.pt", "best": "best.pt"}  # plan.checkpoint -> the file flown
@@ -34,7 +35,7 @@ def policy_name(agent, path: str | Path) -> str:
 
 def fly_corridor(agent, stem: str, seeds: Sequence[int], *, progress: bool = True, desc: str | None = None):
     """Fly a loaded agent (:func:`~torchrl_vaenav.agent_io.load_agent`) once per seed on the test corridor ``stem``
-    (``train``, ``rearranged``, ``7-5-8``, ``random-1001``: see :func:`~torchrl_vaenav.config.corridor_of`)."""
+    (``train``, ``rearranged``, ``7-5-8``, ``random-1001``: see :func:`~torchrl_vaenav.plan_config.corridor_of`)."""
     layout, layout_seed = corridor_of(stem)
     env = agent.make_env(seed=seeds[0] if seeds else 0, layout=layout, layout_seed=layout_seed)
     try:
@@ -83,8 +84,9 @@ def fly_plan(
     progress: bool = True,
     say: Callable[[str], None] | None = None,
 ) -> dict[str, dict]:
-    """Fly a finished run's test flights as its plan says: ``flights`` flights on each of ``plan.corridors`` from
-    seeds ``plan.seed``, ``plan.seed + 1``, ..., with the checkpoint ``plan.checkpoint`` names, written into
+    """Fly a finished run's test flights as its plan says: on each of ``plan.corridors`` (ranges written out)
+    ``plan.flights``' count where it names the corridor, else ``flights`` (``eval.final_flights``), from seeds
+    ``plan.seed``, ``plan.seed + 1``, ..., with the checkpoint ``plan.checkpoint`` names, written into
     ``<run>/eval/`` (latest.pt) or ``<run>/eval_best/`` (best.pt). A corridor whose records already hold exactly
     these flights is read, not flown again, so an interrupted evaluation resumes.
 
@@ -102,10 +104,10 @@ def fly_plan(
     run = Path(run)
     checkpoint = run / CHECKPOINT_FILES[plan.checkpoint]
     out = run / EVAL_FOLDERS[plan.checkpoint]
-    seeds = list(range(plan.seed, plan.seed + flights))
     agent = None
     summaries = {}
-    for stem in plan.corridors:
+    for stem, count in plan_flights(plan, flights).items():
+        seeds = list(range(plan.seed, plan.seed + count))
         records = _flown(out / f"{stem}.records.json", seeds)
         if records is None:
             agent = agent or load_agent(checkpoint)

@@ -248,13 +248,30 @@ def _runs_table(runs) -> list[str]:
     return [*lines, ""]
 
 
+def _set_families(groups) -> list[tuple[str, str]]:
+    """``(name, title)`` of each test set the groups' plans declare (``plan.sets``), in their order."""
+    out = {}
+    for plan in rb.group_plans(groups).values():
+        for name, members in plan.sets.items():
+            out.setdefault(name, f"Test set {name}: {', '.join(members)} (pooled; beyond the paper)")
+    return list(out.items())
+
+
 def _family_sections(groups) -> list[str]:
     lines = []
-    for family, title in FAMILIES:
+    sets = _set_families(groups)
+    for family, title in [*FAMILIES, *sets]:
         table = summary_table(groups, family)
         if len(table) <= 2:
             continue
-        lines += [f"## {title}", "", *table, ""]
+        lines += [f"## {title}", ""]
+        if (family, title) in sets:
+            lines += [
+                "Each run's figure is the mean over the set's corridors, each flown as the run's plan says "
+                "(`plan.flights`, else `eval.final_flights`); a test set chooses nothing.",
+                "",
+            ]
+        lines += [*table, ""]
         per_obstacle = obstacle_table(groups, family)
         if per_obstacle:
             lines += [
@@ -264,7 +281,7 @@ def _family_sections(groups) -> list[str]:
                 *per_obstacle,
                 "",
             ]
-    best = [(f, t) for f, t in FAMILIES if len(summary_table(groups, BEST + f)) > 2]
+    best = [(f, t) for f, t in [*FAMILIES, *sets] if len(summary_table(groups, BEST + f)) > 2]
     if best:
         lines += [
             "## Checkpoint selection: best.pt beside latest.pt",

@@ -1,10 +1,13 @@
 """The recipes' bars, read as data, and the report's lines about recipes.
 
-A run whose ``config.json`` records a plan (:class:`~torchrl_vaenav.config.PlanConfig`) is held to its own
+A run whose ``config.json`` records a plan (:class:`~torchrl_vaenav.plan_config.PlanConfig`) is held to its own
 ``plan.bars`` on the flights of ``plan.checkpoint`` (``latest``: ``<run>/eval/``, ``best``: ``<run>/eval_best/``), by
-the IQM over its recipe's first ``plan.seeds`` seeds. Runs made before plans existed are mapped by
-:data:`LEGACY_RECIPES` to the curated recipe they were (``recipes/config/recipe/<name>.yaml``), whose plan is read
-from the YAML. Every other old recipe is retired: the report gives its figures in a history table, with no bars.
+the IQM over its recipe's first ``plan.seeds`` seeds, on corridor families (train, rearranged, the random-<N>
+corridors pooled) and on the plan's named sets (``plan.sets``: each pooled); each recipe's entry says what chose its
+checkpoint (``eval.layouts``: the validation corridors) and which corridors test it. Runs made before plans existed
+are mapped by :data:`LEGACY_RECIPES` to the curated recipe they were (``recipes/config/recipe/<name>.yaml``), whose
+plan is read from the YAML. Every other old recipe is retired: the report gives its figures in a history table, with
+no bars.
 
 Every figure of a recipe is given three ways: the finish share (flights that pass every obstacle), Equation 2 and
 the mean distance (m); none alone.
@@ -19,9 +22,10 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from torchrl_vaenav.config import BAR_FAMILIES, PlanConfig, TrainConfig, parse_bar, validate_plan
+from torchrl_vaenav.config import TrainConfig, not_learning
 from torchrl_vaenav.evaluation.stats import SeedAggregate, seed_aggregate
 from torchrl_vaenav.evaluation.study import BEST, PAPER_REARRANGED_STM_RATE, PAPER_TRAIN, StudyRun, run_summary
+from torchrl_vaenav.plan_config import BAR_FAMILIES, PlanConfig, corridor_of, expand_corridors, parse_bar, validate_plan
 
 # old run folder group (results/confirm, made before runs recorded a plan) -> the curated recipe it was
 LEGACY_RECIPES = {
@@ -57,23 +61,6 @@ DEPARTURES = {
     "collector.exploration_final_scale": "the exploration noise decays to this scale over the run",
 }
 UNKNOWN = "not an option of this checkout's TrainConfig (the run was made by another version)"
-# The sections and keys of TrainConfig that change how a run is named, logged, evaluated or computed, not what it
-# learns. Hydra's run-folder names (recipes/config/train.yaml, hydra.job.config.override_dirname.exclude_keys)
-# leave out the run's name keys and a subset of these (tests/evaluation/test_report.py keeps them in step).
-NOT_LEARNING = (
-    "logger",
-    "output_dir",
-    "resume",
-    "progress",
-    "device",
-    "seed",
-    "checkpoint_every",
-    "plan",  # the test flights and the bars: chosen by `recipe=...`, they change no training
-    "eval.final_flights",  # the test flights replace the run's final evaluation
-    "optim.compile",  # the same losses compiled (CompiledTD3Loss): same arithmetic
-    "collector.num_workers",  # how collection is spread over processes
-    "collector.encode",  # where the VAE encodes (main process or worker)
-)
 
 
 def recipe_folder() -> Path:
@@ -149,9 +136,10 @@ def by_seed(runs: Sequence[StudyRun]) -> list[StudyRun]:
     return sorted(runs, key=lambda r: r.seed if r.seed is not None else -1)
 
 
-def figures(runs: Sequence[StudyRun], family: str) -> dict[str, SeedAggregate] | None:
-    """Finish share, Eq. 2 and distance over the seeds of ``runs`` on ``family`` (``None`` when none was flown)."""
-    rows = [s for r in runs if (s := run_summary(r, family)) is not None]
+def figures(runs: Sequence[StudyRun], family: str, sets: Mapping | None = None) -> dict[str, SeedAggregate] | None:
+    """Finish share, Eq. 2 and distance over the seeds of ``runs`` on ``family`` (a corridor family, or a set of
+    ``sets``, by default each run's recorded ``plan.sets``), ``None`` when none was flown."""
+    rows = [s for r in runs if (s := run_summary(r, family, sets)) is not None]
     if not rows:
         return None
     return {metric: seed_aggregate([s[key] for s in rows]) for metric, key in METRICS.items()}
@@ -180,35 +168,70 @@ def figures_text(fig: Mapping[str, SeedAggregate], bars: Mapping[str, float] | N
     return ", ".join(cells)
 
 
+def plan_families(plan: PlanConfig) -> list[str]:
+    """The families a plan's figures are given on: train, rearranged and random (the random-<N> corridors pooled;
+    left out where the plan's sets hold all of them and no bar names it), then the plan's sets."""
+    in_sets = {s for members in plan.sets.values() for s in expand_corridors(members)}
+    rnd = [s for s in expand_corridors(plan.corridors) if corridor_of(s)[0] == "random"]
+    split = bool(rnd) and set(rnd) <= in_sets and not any(parse_bar(b, plan.sets)[0] == "random" for b in plan.bars)
+    return [f for f in BAR_FAMILIES if not (split and f == "random")] + list(plan.sets)
+
+
+def family_name(family: str, plan: PlanConfig | None = None) -> str:
+    """``"train corridor"``, ``"held-out random corridors"``; a set ``"fresh set (random-5001..5010)"``."""
+    if family in FAMILY_NAMES:
+        return FAMILY_NAMES[family]
+    members = plan.sets.get(family, []) if plan is not None else []
+    return f"{family} set ({', '.join(members)})" if members else f"{family} set"
+
+
+def split_line(runs: Sequence[StudyRun], plan: PlanConfig) -> str:
+    """The validation/test split of a recipe's runs: what chose the checkpoint its figures read (``eval.layouts``
+    from its first run's ``config.json``, else the training layout) and the test corridors, which chose nothing."""
+    ev, env = runs[0].config.get("eval", {}), runs[0].config.get("env", {})
+    if plan.checkpoint == "best":
+        where = ", ".join(ev.get("layouts") or []) or f"the training layout ({env.get('layout', 'train')})"
+        chose = f"best.pt chosen on {where} ({ev.get('flights', '?')} flights each, seeds {ev.get('seed', '?')}+)"
+    else:
+        chose = "latest.pt, the run's end (no checkpoint chosen)"
+    tests = [f"{c} ({plan.flights[c]} flights each)" if c in plan.flights else c for c in plan.corridors]
+    sets = "".join(f"; set {name}: {', '.join(members)}" for name, members in plan.sets.items())
+    return f"    - split: {chose}; tested on {', '.join(tests)}{sets}, which chose nothing."
+
+
 def recipe_lines(group: str, runs: Sequence[StudyRun], plan: PlanConfig) -> list[str]:
-    """A recipe's bars over its first ``plan.seeds`` seeds, each met or missed by how much, and with more seeds a
-    second line with the figures over all of them."""
+    """A recipe's bars over its first ``plan.seeds`` seeds, each met or missed by how much, with more seeds a line
+    with the figures over all of them, and last its split (:func:`split_line`)."""
     prefix = BEST if plan.checkpoint == "best" else ""
     bars: dict[str, dict[str, float]] = {}
     for text in plan.bars:
-        family, metric, value = parse_bar(text)
+        family, metric, value = parse_bar(text, plan.sets)
         bars.setdefault(family, {})[metric] = value
     runs = by_seed(runs)
     held = runs[: plan.seeds]
     parts, met, total = [], 0, 0
-    for family in BAR_FAMILIES:
-        fig, due = figures(held, prefix + family), bars.get(family, {})
+    for family in plan_families(plan):
+        fig, due = figures(held, prefix + family, plan.sets), bars.get(family, {})
         total += len(due)
         if fig is None:
             if due:
-                parts.append(f"{FAMILY_NAMES[family]} not flown (its {len(due)} bar(s): missed)")
+                parts.append(f"{family_name(family, plan)} not flown (its {len(due)} bar(s): missed)")
             continue
         met += sum(fig[m].iqm.point >= v for m, v in due.items())
-        parts.append(f"{FAMILY_NAMES[family]} {figures_text(fig, due)}")
+        parts.append(f"{family_name(family, plan)} {figures_text(fig, due)}")
     source = "" if group == plan.recipe else f" (runs `{group}`)"
     seeds = ", ".join(str(r.seed) for r in held)
     few = "" if len(held) >= plan.seeds else f"; the bars ask for {plan.seeds}"
     head = f"- {plan.recipe}{source}, {CHECKPOINTS[plan.checkpoint]}, IQM over seeds {seeds}{few}: "
     lines = [head + "; ".join(parts) + f". Bars met: {met} of {total}."]
     if len(runs) > len(held):
-        every = [f"{FAMILY_NAMES[f]} {figures_text(x)}" for f in BAR_FAMILIES if (x := figures(runs, prefix + f))]
+        every = [
+            f"{family_name(f, plan)} {figures_text(x)}"
+            for f in plan_families(plan)
+            if (x := figures(runs, prefix + f, plan.sets))
+        ]
         lines.append(f"    - over all {len(runs)} seeds: " + "; ".join(every) + ".")
-    return lines
+    return [*lines, split_line(runs, plan)]
 
 
 CHECKPOINTS = {"latest": "latest.pt", "best": "best.pt"}
@@ -254,23 +277,24 @@ def side_by_side(groups: Mapping[str, Sequence[StudyRun]], plans: Mapping[str, P
         ("rearranged", "eq2"): f"about {100 * PAPER_REARRANGED_STM_RATE:.0f}%",
     }
     rows = {"runs": ["-"], "checkpoint": ["-"], "seeds": ["-"]}
-    for family in BAR_FAMILIES:
+    families = [*BAR_FAMILIES, *dict.fromkeys(name for p in plans.values() for name in p.sets)]
+    for family in families:
         for metric in METRICS:
-            rows[f"{FAMILY_NAMES[family]}: {LABELS[metric]} IQM"] = [paper.get((family, metric), "-")]
+            rows[f"{family_name(family)}: {LABELS[metric]} IQM"] = [paper.get((family, metric), "-")]
     notes = []
     for group, plan in plans.items():
         prefix = BEST if plan.checkpoint == "best" else ""
         rows["runs"].append(f"`{group}`")
         rows["checkpoint"].append(CHECKPOINTS[plan.checkpoint])
         rows["seeds"].append(str(len(groups[group])))
-        for family in BAR_FAMILIES:
-            fig = figures(groups[group], prefix + family)
+        for family in families:
+            fig = figures(groups[group], prefix + family, plan.sets)
             for metric in METRICS:
-                cell = "not flown"
-                if fig is not None:
+                cell = "not flown" if family in plan_families(plan) else "-"
+                if fig is not None and family in plan_families(plan):
                     agg = fig[metric]
                     cell = agg.iqm.format(100, unit="%") if metric != "distance" else f"{agg.iqm.point:.1f} m"
-                rows[f"{FAMILY_NAMES[family]}: {LABELS[metric]} IQM"].append(cell)
+                rows[f"{family_name(family)}: {LABELS[metric]} IQM"].append(cell)
         notes.append(f"- {plan.recipe}: " + ("; ".join(plan.departures) or "none (the paper's method)") + ".")
     return [
         "## The recipes side by side",
@@ -288,22 +312,18 @@ def side_by_side(groups: Mapping[str, Sequence[StudyRun]], plans: Mapping[str, P
     ]
 
 
-def _not_learning(name: str) -> bool:
-    return any(name == key or name.startswith(key + ".") for key in NOT_LEARNING)
-
-
 def config_departures(config: Mapping) -> list[tuple[str, object, str]]:
     """``(key, value, what it does)`` for each option of a run's ``config`` that differs from ``TrainConfig``'s
-    defaults (the paper's method), :data:`NOT_LEARNING` left out; an option this checkout's ``TrainConfig`` lacks is
-    named with :data:`UNKNOWN`."""
+    defaults (the paper's method), :data:`~torchrl_vaenav.config.NOT_LEARNING` left out; an option this checkout's
+    ``TrainConfig`` lacks is named with :data:`UNKNOWN`."""
     defaults = asdict(TrainConfig())
     out = []
     for section, values in config.items():
-        if _not_learning(section) or not isinstance(values, dict):
+        if not_learning(section) or not isinstance(values, dict):
             continue
         for key, value in values.items():
             name = f"{section}.{key}"
-            if _not_learning(name) or name == "model.name":  # the model is a column of its own
+            if not_learning(name) or name == "model.name":  # the model is a column of its own
                 continue
             if key not in defaults.get(section, {}):
                 out.append((name, value, UNKNOWN))

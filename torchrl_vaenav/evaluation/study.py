@@ -14,7 +14,7 @@ import math
 import shutil
 import warnings
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,6 +26,7 @@ from torchrl_vaenav.evaluation.figures import depth_avoidance_figure
 from torchrl_vaenav.evaluation.metrics import mean_over_corridors, success_rate, summarise
 from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json
 from torchrl_vaenav.evaluation.stats import flight_intervals, seed_aggregate
+from torchrl_vaenav.plan_config import expand_corridors
 
 N_OBSTACLES = 9
 REFERENCE = "reference"
@@ -249,11 +250,26 @@ def layout_family(stem: str) -> str:
     return prefix + ("random-every-flight" if stem == "random" else stem)
 
 
-def run_summary(run: StudyRun, family: str) -> dict | None:
-    """A run's metrics on a layout family, or ``None``: over the corridors of ``random``, their
-    :func:`~torchrl_vaenav.evaluation.metrics.mean_over_corridors` (shares and distance averaged, flights and side
-    collisions summed)."""
-    stems = [s for s in run.evals if layout_family(s) == family]
+def set_stems(run: StudyRun, family: str, sets: Mapping[str, Sequence[str]] | None = None) -> list[str] | None:
+    """The evaluated stems of ``family`` when it names a set (``fresh``, or ``best-fresh`` for best.pt's flights) of
+    ``sets`` (``plan.sets``; by default the run's recorded plan's), else ``None``."""
+    prefix = BEST if family.startswith(BEST) else ""
+    if sets is None:
+        plan = run.config.get("plan")
+        sets = (plan.get("sets") or {}) if isinstance(plan, dict) else {}
+    members = sets.get(family.removeprefix(prefix))
+    if not members:
+        return None
+    return [prefix + s for s in expand_corridors(list(members)) if prefix + s in run.evals]
+
+
+def run_summary(run: StudyRun, family: str, sets: Mapping[str, Sequence[str]] | None = None) -> dict | None:
+    """A run's metrics on a layout family (or a set, :func:`set_stems`), or ``None``: over the corridors of
+    ``random`` or of a set, their :func:`~torchrl_vaenav.evaluation.metrics.mean_over_corridors` (shares and
+    distance averaged, flights and side collisions summed)."""
+    stems = set_stems(run, family, sets)
+    if stems is None:
+        stems = [s for s in run.evals if layout_family(s) == family]
     if not stems:
         return None
     parts = [summarise(run.evals[s], N_OBSTACLES) for s in stems]
@@ -276,8 +292,10 @@ def _fmt_interval(agg, scale=1.0, digits=1, unit="", flights=None):
 
 
 def _flight_ci(run: StudyRun, family: str) -> dict | None:
-    """Intervals over the flights of a run's one corridor of ``family`` (None for pooled random corridors)."""
-    stems = [s for s in run.evals if layout_family(s) == family]
+    """Intervals over the flights of a run's one corridor of ``family`` (None for pooled corridors)."""
+    stems = set_stems(run, family)
+    if stems is None:
+        stems = [s for s in run.evals if layout_family(s) == family]
     return flight_intervals(run.evals[stems[0]], N_OBSTACLES) if len(stems) == 1 else None
 
 

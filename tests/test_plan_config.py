@@ -1,0 +1,164 @@
+"""The corridor names a plan and ``eval.layouts`` share (ranges, the validation/test split), per-corridor flight
+counts and named test sets (torchrl_vaenav.plan_config), and the one list of keys that change no training."""
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from torchrl_vaenav.config import NOT_LEARNING, TrainConfig, not_learning, validate
+from torchrl_vaenav.plan_config import (
+    PlanConfig,
+    corridor_of,
+    expand_corridors,
+    parse_bar,
+    plan_flights,
+    plan_sets,
+    validate_plan,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_a_range_names_every_corridor_from_its_first_to_its_last():
+    assert expand_corridors(["train", "random-3001..3003", "shuffled-7..7", "7-5-8"]) == [
+        "train",
+        "random-3001",
+        "random-3002",
+        "random-3003",
+        "shuffled-7",
+        "7-5-8",
+    ]
+    assert len(expand_corridors(["random-3001..3020"])) == 20
+    with pytest.raises(ValueError, match=r"eval\.layouts: the range 'random-5\.\.4' runs backwards"):
+        expand_corridors(["random-5..4"], name="eval.layouts")
+    with pytest.raises(ValueError, match=r"'random-1\.\.3' is a range of corridors; one corridor is one of"):
+        corridor_of("random-1..3")
+
+
+def _config(layouts, corridors) -> TrainConfig:
+    cfg = TrainConfig()
+    cfg.eval.layouts, cfg.plan = layouts, dataclasses.replace(cfg.plan, corridors=corridors)
+    return cfg
+
+
+@pytest.mark.parametrize(
+    ("layouts", "corridors", "message"),
+    [
+        (
+            ["random-3001..3020", "random-1002"],
+            ["train", "random-1001..1003"],
+            "eval.layouts' random-1002 and plan.corridors' random-1001..1003 both name random-1002: a corridor that "
+            "chooses best.pt cannot test it; drop it from one of them",
+        ),
+        (
+            ["random-1..5"],
+            ["random-5"],
+            "eval.layouts' random-1..5 and plan.corridors' random-5 both name random-5",
+        ),
+        (["7-5-8"], ["train", "7-5-8"], "eval.layouts' 7-5-8 and plan.corridors' 7-5-8 both name 7-5-8"),
+        (["shuffled-4"], ["shuffled-4"], "both name shuffled-4"),
+    ],
+)
+def test_a_corridor_that_chooses_best_pt_is_no_test_corridor(layouts, corridors, message):
+    with pytest.raises(ValueError) as info:
+        validate(_config(layouts, corridors))
+    assert str(info.value).startswith(message) or message in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_the_train_corridor_and_drawn_corridors_may_choose_beside_the_tests():
+    """train is the corridor the paper trains and tests on (never held out); random and shuffled draw a new corridor
+    from each periodic flight's seed (10000+), none of the test corridors' fixed seeds."""
+    for layouts in (["train", "shuffled"], ["random", "random-3001..3020"], ["1-2-3-4-5-6-7-8-9"]):
+        validate(_config(layouts, ["train", "rearranged", "random-1001..1003"]))
+    validate(_config(["shuffled-1001"], ["random-1001"]))  # another corridor drawn from the same seed
+
+
+def test_flights_per_corridor_and_named_sets():
+    plan = validate_plan(
+        PlanConfig(
+            corridors=["train", "random-1001..1003", "random-5001..5003"],
+            flights={"random-5001..5003": 30, "random-1002": 7},
+            sets={"dev": ["random-1001..1003"], "fresh": ["random-5001..5003"]},
+            bars=["fresh.finish >= 0.8", "dev.distance >= 34", "random.eq2 >= 0.8"],
+        )
+    )
+    assert plan_flights(plan, 100) == {
+        "train": 100,
+        "random-1001": 100,
+        "random-1002": 7,
+        "random-1003": 100,
+        "random-5001": 30,
+        "random-5002": 30,
+        "random-5003": 30,
+    }
+    assert plan_sets(plan) == {
+        "dev": ["random-1001", "random-1002", "random-1003"],
+        "fresh": ["random-5001", "random-5002", "random-5003"],
+    }
+    assert parse_bar("fresh.finish >= 0.8", plan.sets) == ("fresh", "finish", 0.8)
+    with pytest.raises(ValueError, match=r"plan\.flights gives a corridor two counts"):
+        validate_plan(dataclasses.replace(plan, flights={"random-1001..1002": 3, "random-1002": 4}))
+
+
+def to_config(*overrides) -> TrainConfig:
+    from test_train_config import to_config as compose_config
+
+    return compose_config(*overrides)
+
+
+def test_allnearmir_val_declares_the_protocol_of_issue_42():
+    cfg = to_config("recipe=allnearmir_val")
+    base = to_config("recipe=allnearmir")
+    assert cfg.eval.layouts == ["random-3001..3020"] and cfg.eval.flights == 2 and cfg.plan.checkpoint == "best"
+    validation = expand_corridors(cfg.eval.layouts)
+    assert validation == [f"random-{n}" for n in range(3001, 3021)]
+    flights = plan_flights(cfg.plan, cfg.eval.final_flights)
+    assert not set(validation) & set(flights)
+    assert plan_sets(cfg.plan) == {
+        "dev": ["random-1001", "random-1002", "random-1003"],
+        "fresh": [f"random-{n}" for n in range(5001, 5011)],
+    }
+    assert flights == {
+        "train": 100,
+        "rearranged": 100,
+        **{f"random-{n}": 100 for n in (1001, 1002, 1003)},
+        **{f"random-{n}": 30 for n in range(5001, 5011)},
+    }
+    assert sum(flights.values()) == 800
+    bars = {parse_bar(b, cfg.plan.sets)[:2]: parse_bar(b, cfg.plan.sets)[2] for b in cfg.plan.bars}
+    assert bars[("train", "finish")] == 0.95 and bars[("rearranged", "finish")] == 0.9
+    assert bars[("fresh", "finish")] == bars[("dev", "finish")] == 0.8 and bars[("fresh", "distance")] == 34
+    # everything but the split is allnearmir's
+    same = dataclasses.replace(cfg, eval=base.eval, plan=base.plan, output_dir=base.output_dir)
+    assert same == base
+
+
+def test_the_recipe_refuses_a_validation_corridor_that_tests_in_one_line():
+    with pytest.raises(ValueError, match=r"^eval\.layouts' random-1003 and plan\.corridors' random-1001\.\.1003"):
+        to_config("recipe=allnearmir_val", "eval.layouts=[random-3001..3020,random-1003]")
+
+
+def test_keys_that_change_no_training_are_one_list():
+    """recipes/config/train.yaml's exclude_keys (a multirun job's folder name leaves them out) are read from
+    NOT_LEARNING through the vaenav_unnamed_keys resolver: the run-name keys, then the keys marked as the same run."""
+    sys.path.insert(0, str(ROOT / "recipes"))
+    try:
+        import train  # noqa: F401  (registers the resolvers)
+    finally:
+        sys.path.pop(0)
+    with initialize_config_dir(str(ROOT / "recipes" / "config"), version_base="1.3"):
+        cfg = compose("train", overrides=["resume=true", "device=cpu", "optim.compile=true"], return_hydra_config=True)
+    keys = list(cfg.hydra.job.config.override_dirname.exclude_keys)
+    same_run = [k for k, same in NOT_LEARNING.items() if same]
+    assert keys == ["seed", "model", "recipe", *[k for k in same_run if k != "seed"]]
+    assert cfg.hydra.job.override_dirname == "optim.compile=true"  # a speed lever keeps folders of its own
+    fields = TrainConfig().to_dict()
+    for key in NOT_LEARNING:
+        section, _, name = key.partition(".")
+        assert section in fields and (not name or name in fields[section]), key
+    assert not_learning("logger") and not_learning("plan.bars") and not_learning("optim.compile")
+    assert not not_learning("optim") and not not_learning("optim.mirror") and not not_learning("eval.layouts")
