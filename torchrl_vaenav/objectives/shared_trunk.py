@@ -11,9 +11,8 @@ from torchrl.objectives import TD3Loss
 
 from torchrl_vaenav import keys
 from torchrl_vaenav.models.agents import Actor, Critic
+from torchrl_vaenav.models.factory import PARAM
 from torchrl_vaenav.objectives.td3 import _ACTOR_PREFIX, _CRITIC_PREFIX, _inner
-
-PARAM = "param"  # the actor's pre-tanh output (models.factory.PARAM)
 
 
 class SharedTrunkTD3Loss(TD3Loss):
