@@ -167,6 +167,7 @@ def test_a_plan_s_test_sets_are_reported_apart_each_pooled_with_the_split(tmp_pa
         "random-5001..5002, which chose nothing."
     )
     table = rb.side_by_side(groups, plans)
+    assert "100 test flights per corridor (or as many as a plan's `plan.flights` gives)" in table[2]
     (row,) = [r for r in table if r.startswith("| fresh set: finish IQM |")]
     assert "25.0%" in row
     (pooled,) = [r for r in table if r.startswith("| held-out random corridors: finish IQM |")]

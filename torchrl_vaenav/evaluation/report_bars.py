@@ -191,12 +191,16 @@ def split_line(runs: Sequence[StudyRun], plan: PlanConfig) -> str:
     ev, env = runs[0].config.get("eval", {}), runs[0].config.get("env", {})
     if plan.checkpoint == "best":
         where = ", ".join(ev.get("layouts") or []) or f"the training layout ({env.get('layout', 'train')})"
-        chose = f"best.pt chosen on {where} ({ev.get('flights', '?')} flights each, seeds {ev.get('seed', '?')}+)"
+        chose = f"best.pt chosen on {where} ({_each(ev.get('flights', '?'))}, seeds {ev.get('seed', '?')}+)"
     else:
         chose = "latest.pt, the run's end (no checkpoint chosen)"
-    tests = [f"{c} ({plan.flights[c]} flights each)" if c in plan.flights else c for c in plan.corridors]
+    tests = [f"{c} ({_each(plan.flights[c])})" if c in plan.flights else c for c in plan.corridors]
     sets = "".join(f"; set {name}: {', '.join(members)}" for name, members in plan.sets.items())
     return f"    - split: {chose}; tested on {', '.join(tests)}{sets}, which chose nothing."
+
+
+def _each(flights) -> str:
+    return f"{flights} flight{'' if flights == 1 else 's'} each"
 
 
 def recipe_lines(group: str, runs: Sequence[StudyRun], plan: PlanConfig) -> list[str]:
@@ -296,12 +300,13 @@ def side_by_side(groups: Mapping[str, Sequence[StudyRun]], plans: Mapping[str, P
                     cell = agg.iqm.format(100, unit="%") if metric != "distance" else f"{agg.iqm.point:.1f} m"
                 rows[f"{family_name(family)}: {LABELS[metric]} IQM"].append(cell)
         notes.append(f"- {plan.recipe}: " + ("; ".join(plan.departures) or "none (the paper's method)") + ".")
+    counts = " (or as many as a plan's `plan.flights` gives)" if any(p.flights for p in plans.values()) else ""
     return [
         "## The recipes side by side",
         "",
-        "IQM over every seed of 100 test flights per corridor (95% bootstrap interval over seeds), with the checkpoint "
-        "each recipe's plan names; finish = the share of flights that pass every obstacle. What each recipe changes "
-        "from the paper's method (TrainConfig's defaults), as its plan states it:",
+        f"IQM over every seed of 100 test flights per corridor{counts} (95% bootstrap interval over seeds), with the "
+        "checkpoint each recipe's plan names; finish = the share of flights that pass every obstacle. What each "
+        "recipe changes from the paper's method (TrainConfig's defaults), as its plan states it:",
         "",
         *notes,
         "",
