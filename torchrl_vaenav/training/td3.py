@@ -69,6 +69,7 @@ __all__ = [
     "make_optimizers",
     "make_td3_agent",
     "make_vae",
+    "make_vae_loss",
     "train",
 ]
 
