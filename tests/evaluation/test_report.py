@@ -82,7 +82,7 @@ def test_a_run_is_held_to_the_bars_its_config_records(tmp_path):
     plans = rb.group_plans(groups)
     assert plans["mine"].checkpoint == "best" and plans["mine"].seeds == 2
     line, every, split = rb.recipe_lines("mine", groups["mine"], plans["mine"])
-    assert split.startswith("    - split: best.pt chosen on the training layout (train) (")
+    assert split.startswith("    - split: best.pt chosen on the training layout (train), ? flights each from seeds ?;")
     # seeds 0 and 1 (the plan's 2): finish 75% and 50%, IQM of two = their mean 62.5%
     assert line.startswith("- mine, best.pt, IQM over seeds 0, 1: train corridor finish 62.5% (bar 75.0%: missed by")
     assert (
@@ -105,8 +105,8 @@ def test_a_legacy_run_is_held_to_its_curated_recipes_bars_and_a_retired_one_to_n
     assert list(plans) == ["stm_paper"] and plans["stm_paper"] == rb.recipe_plan("frozen")
     line, split = rb.recipe_lines("stm_paper", groups["stm_paper"], plans["stm_paper"])
     assert split == (
-        "    - split: latest.pt, the run's end (no checkpoint chosen); tested on train, rearranged, "
-        "which chose nothing."
+        "    - split: latest.pt, the run's end (no checkpoint chosen); tests, which chose no checkpoint: train, "
+        "rearranged."
     )
     assert line.startswith(
         "- frozen (runs `stm_paper`), latest.pt, IQM over seeds 0, 1, 2: train corridor finish 75.0%"
@@ -162,9 +162,9 @@ def test_a_plan_s_test_sets_are_reported_apart_each_pooled_with_the_split(tmp_pa
     assert "; fresh set (random-5001..5002) finish 25.0% (bar 80.0%: missed by 55.0 points), Eq. 2 " in line
     assert "held-out random corridors" not in line and line.endswith("Bars met: 2 of 4.")
     assert split == (
-        "    - split: best.pt chosen on random-3001..3020 (2 flights each, seeds 10000+); tested on train, "
-        "random-1001..1002, random-5001..5002 (2 flights each); set dev: random-1001..1002; set fresh: "
-        "random-5001..5002, which chose nothing."
+        "    - split: best.pt chosen on random-3001..3020, 2 flights each from seeds 10000; tests, which chose no "
+        "checkpoint: train, random-1001..1002, random-5001..5002 (2 flights each); set dev: random-1001..1002; set "
+        "fresh: random-5001..5002; random-1001, random-1002 also chose recipes before issue 42 (a development set)."
     )
     table = rb.side_by_side(groups, plans)
     assert "100 test flights per corridor (or as many as a plan's `plan.flights` gives)" in table[2]

@@ -26,6 +26,7 @@ from torchrl_vaenav.config import TrainConfig, not_learning
 from torchrl_vaenav.evaluation.stats import SeedAggregate, seed_aggregate
 from torchrl_vaenav.evaluation.study import BEST, PAPER_REARRANGED_STM_RATE, PAPER_TRAIN, StudyRun, run_summary
 from torchrl_vaenav.plan_config import BAR_FAMILIES, PlanConfig, corridor_of, expand_corridors, parse_bar, validate_plan
+from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS
 
 # old run folder group (results/confirm, made before runs recorded a plan) -> the curated recipe it was
 LEGACY_RECIPES = {
@@ -61,6 +62,8 @@ DEPARTURES = {
     "collector.exploration_final_scale": "the exploration noise decays to this scale over the run",
 }
 UNKNOWN = "not an option of this checkout's TrainConfig (the run was made by another version)"
+# the held-out corridors that the recipes were compared and chosen on before issue 42's protocol: a development set
+DEVELOPMENT = ("random-1001", "random-1002", "random-1003")
 
 
 def recipe_folder() -> Path:
@@ -187,16 +190,21 @@ def family_name(family: str, plan: PlanConfig | None = None) -> str:
 
 def split_line(runs: Sequence[StudyRun], plan: PlanConfig) -> str:
     """The validation/test split of a recipe's runs: what chose the checkpoint its figures read (``eval.layouts``
-    from its first run's ``config.json``, else the training layout) and the test corridors, which chose nothing."""
+    from its first run's ``config.json``, else the training layout), the test corridors, which chose no checkpoint,
+    and which of them chose recipes before (:data:`DEVELOPMENT`)."""
     ev, env = runs[0].config.get("eval", {}), runs[0].config.get("env", {})
     if plan.checkpoint == "best":
-        where = ", ".join(ev.get("layouts") or []) or f"the training layout ({env.get('layout', 'train')})"
-        chose = f"best.pt chosen on {where} ({_each(ev.get('flights', '?'))}, seeds {ev.get('seed', '?')}+)"
+        layout = env.get("layout", "train")
+        drawn = ", a new corridor per flight" if layout in DRAWN_LAYOUTS else ""
+        where = ", ".join(ev.get("layouts") or []) or f"the training layout ({layout}{drawn})"
+        chose = f"best.pt chosen on {where}, {_each(ev.get('flights', '?'))} from seeds {ev.get('seed', '?')}"
     else:
         chose = "latest.pt, the run's end (no checkpoint chosen)"
     tests = [f"{c} ({_each(plan.flights[c])})" if c in plan.flights else c for c in plan.corridors]
     sets = "".join(f"; set {name}: {', '.join(members)}" for name, members in plan.sets.items())
-    return f"    - split: {chose}; tested on {', '.join(tests)}{sets}, which chose nothing."
+    dev = [c for c in expand_corridors(plan.corridors) if c in DEVELOPMENT]
+    chosen = f"; {', '.join(dev)} also chose recipes before issue 42 (a development set)" if dev else ""
+    return f"    - split: {chose}; tests, which chose no checkpoint: {', '.join(tests)}{sets}{chosen}."
 
 
 def _each(flights) -> str:
