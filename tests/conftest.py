@@ -23,3 +23,9 @@ def make_sim():
     yield make
     for sim in sims:
         sim.close()
+
+
+def pytest_collection_modifyitems(config, items):
+    """The slow end-to-end checks first (in their collected order): spread over the test workers (scripts/test.sh
+    runs pytest-xdist), they start at once instead of leaving one worker busy at the end."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

@@ -111,6 +111,7 @@ def test_train_flies_the_plan_with_the_seeds_and_file_names_of_evaluate(tmp_path
         fly_plan(run, PlanConfig(checkpoint="best", corridors=["train"]), flights=1)
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(1200)
 def test_a_study_goes_on_past_a_failed_run_names_it_and_resumes(tmp_path):
     root = tmp_path / "study"

@@ -78,6 +78,7 @@ def test_bounds_other_than_unit_are_mapped_like_tanh_module():
     _losses_match(ref, fast, batch, seed=2)
 
 
+@pytest.mark.slow
 def test_compiled_losses_equal_the_eager_ones():
     ref, fast, batch = _pair("stm", compile=True)
     _losses_match(ref, fast, batch, seed=3)

@@ -37,6 +37,7 @@ def test_killed_parallel_worker_gives_a_clear_error():
     assert result["seconds_to_error"] < 30
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_kill_trials_short(tmp_path):
     # 3 kills, the 2nd waiting for a checkpoint write; then the checks of the full run
@@ -141,6 +142,7 @@ def test_update_counts_are_compared_within_one_batch(tmp_path):
     assert report.buffer_size is None and report.problems[0].startswith("replay buffer size: None")
 
 
+@pytest.mark.slow
 def test_soak_short():
     report = soak(frames=3000, capacity=500, utd_ratio=0.2)
     assert report.frames == 3000 and report.td3_updates > 400

@@ -163,17 +163,23 @@ def ray_cluster():
     ray.shutdown()
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one Ray cluster at a time: the Ray tests share one test worker
 @pytest.mark.timeout(900)
 def test_ray_workers_encode_with_trained_weights(tmp_path, ray_cluster):
     check_workers_encode_with_trained_weights(tmp_path, **{"collector.backend": "ray"})
     assert ray_cluster.is_initialized(), "a cluster the caller started is left running"
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one Ray cluster at a time: the Ray tests share one test worker
 @pytest.mark.timeout(900)
 def test_training_with_ray_collectors(tmp_path, ray_cluster):
     check_training_with_two_workers(tmp_path, **{"collector.backend": "ray"})
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one Ray cluster at a time: the Ray tests share one test worker
 @pytest.mark.timeout(900)
 def test_a_seeded_collection_with_ray_collectors_repeats(tmp_path, ray_cluster):
     check_a_seeded_collection_repeats(tmp_path, **{"collector.backend": "ray"})

@@ -49,6 +49,7 @@ def test_fit_rejects_bad_budgets(frames):
         fit_vae(ConvVAE(), frames, updates=0, progress=False)
 
 
+@pytest.mark.slow
 def test_fit_vae_recipe(tmp_path):
     out = subprocess.run(
         [
