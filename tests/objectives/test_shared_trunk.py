@@ -133,3 +133,10 @@ def test_bad_trunks_are_refused_with_what_is_accepted():
     with pytest.raises(ValueError, match="set model.trunk=null or 'separate'"):
         validate(cfg)
     assert resolve_trunk("mobilenet") == "shared" and resolve_trunk("single") == "separate"
+
+
+def test_bench_compare_trunks_times_both_updates():
+    from torchrl_vaenav.bench.update import compare_trunks
+
+    out = compare_trunks(batch=2, threads=1, pairs=1)
+    assert set(out["ms_per_td3_update"]) == {"shared", "separate"} and out["separate_over_shared"] > 0

@@ -69,6 +69,14 @@ def main(argv: list[str] | None = None) -> None:
     up.add_argument(
         "--trunk", choices=["shared", "separate"], default=None, help="model.trunk (default: the model's own)"
     )
+    up.add_argument(
+        "--compare-trunks",
+        type=int,
+        metavar="PAIRS",
+        default=None,
+        help="mobilenet only: time the shared-trunk update against the separate one (the update before issue 43), "
+        "in this process, alternating, PAIRS timings of each (--batch-size, --threads apply)",
+    )
     co = sub.add_parser("collect", help="collection frames/s: 1 env, N batched envs (encode in main/worker), Ray")
     co.add_argument("--model", default="stm", help="single, continuous, stm or mobilenet")
     co.add_argument("--frames", type=int, default=1000, help="frames timed per measurement (after one warm-up batch)")
@@ -138,6 +146,14 @@ def main(argv: list[str] | None = None) -> None:
             result = compare(args.ref, repeats=args.repeats, this_only=this_only, **options)
         else:
             result = run(compile=args.compile, frozen_vae=args.frozen_vae, trunk=args.trunk, **options)
+    elif args.what == "update" and args.compare_trunks is not None:
+        from torchrl_vaenav.bench.update import compare_trunks
+        from torchrl_vaenav.config import TrainConfig
+
+        if args.model != "mobilenet" or args.compare_trunks < 1 or args.threads < 1:
+            parser.error("--compare-trunks PAIRS (at least 1) times mobilenet's update: pass --model mobilenet")
+        batch = TrainConfig().replay_buffer.batch_size if args.batch_size is None else args.batch_size
+        result = compare_trunks(batch=batch, threads=args.threads, pairs=args.compare_trunks)
     elif args.what == "update":
         from torchrl_vaenav.bench.update import run
         from torchrl_vaenav.config import TrainConfig

@@ -145,3 +145,60 @@ def run(
         "seconds_first_updates": round(first, 2),
         **{k: round(v, 3) for k, v in times.items()},
     }
+
+
+def compare_trunks(*, batch: int = 32, threads: int = 2, pairs: int = 5) -> dict:
+    """mobilenet's TD3 update with one shared MobileNetV2 (``model.trunk=shared``) against one per network
+    (``separate``, the update before issue 43), both built in this process and timed in alternation, one update
+    of each per pair (after ``POLICY_DELAY`` warm-up updates each): on a shared machine both see the same load.
+    Each figure is the median of ``pairs`` timings of ``POLICY_DELAY`` updates (a critic-only update and one with
+    the actor's step and the target update), per update."""
+    torch.set_num_threads(threads)
+    updates = {}
+    for trunk in ("shared", "separate"):
+        torch.manual_seed(0)
+        cfg = TrainConfig()
+        cfg.model.name, cfg.model.trunk = "mobilenet", trunk
+        action_spec = Bounded(-1.0, 1.0, shape=(2,))
+        actor, qvalue = make_agent("mobilenet", action_spec, trunk=trunk)
+        loss, target = make_loss(cfg, actor, qvalue, action_spec, torch.device("cpu"))
+        updates[trunk] = _update_fn(loss, target, make_optimizers(cfg, loss, None), synthetic_batch("mobilenet", batch))
+    times: dict[str, list[float]] = {trunk: [] for trunk in updates}
+    for fn in updates.values():
+        for _ in range(POLICY_DELAY):
+            fn()
+    for _ in range(pairs):
+        for trunk, fn in updates.items():
+            t0 = time.perf_counter()
+            for _ in range(POLICY_DELAY):
+                fn()
+            times[trunk].append(1e3 * (time.perf_counter() - t0) / POLICY_DELAY)
+    median = {trunk: round(statistics.median(ts), 1) for trunk, ts in times.items()}
+    return {
+        "model": "mobilenet",
+        "batch_size": batch,
+        "torch_threads": threads,
+        "pairs": pairs,
+        "ms_per_td3_update": median,
+        "runs_ms": {trunk: [round(t, 1) for t in ts] for trunk, ts in times.items()},
+        "separate_over_shared": round(median["separate"] / median["shared"], 2),
+    }
+
+
+def _update_fn(loss, target, optimizers, sample):
+    """One TD3 update as ``TD3Lane.update`` makes it (without its finiteness checks), counting its calls."""
+    count = [0]
+
+    def step(optimizer, value):
+        optimizer.zero_grad()
+        value.backward()
+        optimizer.step()
+
+    def update():
+        count[0] += 1
+        step(optimizers["critic"], loss.value_loss(sample)[0])
+        if count[0] % POLICY_DELAY == 0:
+            step(optimizers["actor"], loss.actor_loss(sample)[0])
+            target.step()
+
+    return update
