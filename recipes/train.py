@@ -138,7 +138,14 @@ def fly_finished(config: TrainConfig) -> None:
     out = Path(config.output_dir)
     print(f"{out}: finished already (result.json); flying the test flights it lacks")
     if config.eval.final_flights:
-        fly_plan(out, config.plan, flights=config.eval.final_flights, progress=config.progress, say=print)
+        fly_plan(
+            out,
+            config.plan,
+            flights=config.eval.final_flights,
+            progress=config.progress,
+            say=print,
+            workers=config.eval.final_workers,
+        )
 
 
 @hydra.main(config_path="config", config_name="train", version_base="1.3")

@@ -104,6 +104,13 @@ def test_train_flies_the_plan_with_the_seeds_and_file_names_of_evaluate(tmp_path
     before = (run / "eval" / "train.records.json").stat().st_mtime_ns
     again = fly_plan(run, cfg.plan, flights=2, progress=False)
     assert again == result.test and (run / "eval" / "train.records.json").stat().st_mtime_ns == before
+    # two processes (eval.final_workers=2) fly the same flights, record for record
+    for stem in ("train", "random-1001"):
+        (run / "eval" / f"{stem}.records.json").unlink()
+    assert fly_plan(run, cfg.plan, flights=2, progress=False, workers=2) == result.test
+    assert records_from_json((run / "eval" / "train.records.json").read_text()) == ours
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        fly_plan(run, cfg.plan, flights=2, workers=0)
     with pytest.raises(ValueError, match="flights must be a positive integer"):
         fly_plan(run, cfg.plan, flights=0)
     (run / "best.pt").unlink(missing_ok=True)

@@ -131,6 +131,7 @@ BAD = [  # (field, value, message)
     ("eval.seed", -1, f"eval.seed {SEED}, got -1"),
     ("eval.seed", 2**64, f"eval.seed {SEED}, got {2**64}"),
     ("eval.final_flights", -1, f"eval.final_flights {INTEGER} >= 0"),
+    ("eval.final_workers", 0, f"eval.final_workers {INTEGER} > 0"),
     ("eval.video", "yes", r"eval\.video must be true or false, got 'yes'"),
     ("seed", -1, f"seed {SEED}, got -1"),
     ("seed", 0.5, f"seed {SEED}, got 0.5"),

@@ -163,6 +163,7 @@ class EvalConfig:
     flights: int = 10
     seed: int = 10_000  # test flights use seeds seed, seed + 1, ... (a non-negative integer)
     final_flights: int = 100  # test flights per corridor of the plan (plan.flights may give a corridor others)
+    final_workers: int = 1  # processes flying the plan's test corridors at once (one torch thread each): same flights
     # the validation corridors: the periodic evaluation flies each `flights` times, best.pt chosen on their mean.
     # train, shuffled and random (a new corridor per flight, drawn from the flight's seed), fixed corridors
     # (random-<N>, shuffled-<N>, an order such as 7-5-8) or a range (random-3001..3020: twenty corridors); null: the
@@ -211,6 +212,7 @@ NOT_LEARNING = {
     "checkpoint_every": False,
     "plan": False,  # the test flights and the bars: chosen by `recipe=...`, they change no training
     "eval.final_flights": False,  # the test flights replace the run's final evaluation
+    "eval.final_workers": True,  # how many processes fly the test flights (the same flights)
     "optim.compile": False,  # the same losses compiled (CompiledTD3Loss): same arithmetic
     "collector.num_workers": False,  # how collection is spread over processes
     "collector.encode": False,  # where the VAE encodes (main process or worker)
@@ -298,6 +300,7 @@ def validate(cfg: TrainConfig, *, check_files: bool = True) -> TrainConfig:
     _positive("eval.flights", cfg.eval.flights, integer=True)
     _seed("eval.seed", cfg.eval.seed)
     _positive("eval.final_flights", cfg.eval.final_flights, integer=True, allow_zero=True)
+    _positive("eval.final_workers", cfg.eval.final_workers, integer=True)
     check_eval_layouts(cfg.eval.layouts)
     _flag("eval.video", cfg.eval.video)
     if cfg.eval.video and not cfg.eval.final_flights:

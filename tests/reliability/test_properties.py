@@ -135,7 +135,8 @@ def _leaves(data: dict, prefix: str = "") -> set[str]:
     """The dotted path of every value a configuration holds, nested groups walked down to their leaves."""
     paths = set()
     for key, value in data.items():
-        paths |= _leaves(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}"}
+        # a group is walked down; a field that holds a mapping (plan.flights, plan.sets: {} by default) is one value
+        paths |= _leaves(value, f"{prefix}{key}.") if isinstance(value, dict) and value else {f"{prefix}{key}"}
     return paths
 
 

@@ -209,18 +209,19 @@ def test_exploration_noise_decays_over_the_run_and_after_a_resume(tmp_path):
 
 
 def test_periodic_evaluation_flies_each_of_eval_layouts(tmp_path):
-    overrides = {"env.layout": "random", "eval.layouts": ["train", "random"], "eval.flights": 2}
+    # a validation range (random-3001..3002: two fixed random corridors) beside drawn and fixed layouts
+    overrides = {"env.layout": "random", "eval.layouts": ["train", "random", "random-3001..3002"], "eval.flights": 2}
     trainer = Trainer(smoke(tmp_path, "single", **overrides))
     try:
         trainer.run()
         last = trainer.history.eval[-1]
-        assert sorted(last["layouts"]) == ["random", "train"] and last["flights"] == 4
-        train, random = last["layouts"]["train"], last["layouts"]["random"]
-        assert train["flights"] == random["flights"] == 2
+        assert sorted(last["layouts"]) == ["random", "random-3001", "random-3002", "train"] and last["flights"] == 8
+        parts = list(last["layouts"].values())
+        assert [part["flights"] for part in parts] == [2, 2, 2, 2]
         # best.pt is chosen on the mean over the corridors; counts are summed
-        mean = (train["average_avoidance_rate"] + random["average_avoidance_rate"]) / 2
+        mean = sum(part["average_avoidance_rate"] for part in parts) / 4
         assert last["average_avoidance_rate"] == pytest.approx(mean)
-        assert last["side_collisions"] == train["side_collisions"] + random["side_collisions"]
+        assert last["side_collisions"] == sum(part["side_collisions"] for part in parts)
         assert trainer._eval_envs["train"].base_env.config.layout == "train"
         # the final evaluation stays on the configured layout
         trainer.evaluate(1)

@@ -149,8 +149,9 @@ def main(argv: list[str] | None = None) -> None:
     elif args.what == "update" and args.compare_trunks is not None:
         from torchrl_vaenav.bench.update import compare_trunks
         from torchrl_vaenav.config import TrainConfig
+        from torchrl_vaenav.models import resolve_trunk
 
-        if args.model != "mobilenet" or args.compare_trunks < 1 or args.threads < 1:
+        if resolve_trunk(args.model) != "shared" or args.compare_trunks < 1 or args.threads < 1:
             parser.error("--compare-trunks PAIRS (at least 1) times mobilenet's update: pass --model mobilenet")
         batch = TrainConfig().replay_buffer.batch_size if args.batch_size is None else args.batch_size
         result = compare_trunks(batch=batch, threads=args.threads, pairs=args.compare_trunks)

@@ -83,6 +83,7 @@ def fly_plan(
     flights: int,
     progress: bool = True,
     say: Callable[[str], None] | None = None,
+    workers: int = 1,
 ) -> dict[str, dict]:
     """Fly a finished run's test flights as its plan says: on each of ``plan.corridors`` (ranges written out)
     ``plan.flights``' count where it names the corridor, else ``flights`` (``eval.final_flights``), from seeds
@@ -90,33 +91,74 @@ def fly_plan(
     ``<run>/eval/`` (latest.pt) or ``<run>/eval_best/`` (best.pt). A corridor whose records already hold exactly
     these flights is read, not flown again, so an interrupted evaluation resumes.
 
+    ``workers`` > 1 flies up to that many corridors at once, each in a process of its own with one torch thread
+    (``eval.final_workers``): the same flights, record for record, in about ``1 / workers`` of the time once the
+    corridors outnumber the workers (each process first spends a few seconds importing and loading the pilot).
+
     Returns:
         ``{stem: summary}`` in the plan's order (:func:`~torchrl_vaenav.evaluation.summarise` of each corridor).
 
     Raises:
         CheckpointError: the checkpoint is missing or does not load.
-        ValueError: ``flights`` below 1.
+        ValueError: ``flights`` or ``workers`` below 1.
     """
-    from torchrl_vaenav.agent_io import load_agent  # the env factory and models: only when flying
-
-    if not isinstance(flights, int) or isinstance(flights, bool) or flights < 1:
-        raise ValueError(f"flights must be a positive integer, got {flights!r}")
+    for name, value in (("flights", flights), ("workers", workers)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
     run = Path(run)
     checkpoint = run / CHECKPOINT_FILES[plan.checkpoint]
     out = run / EVAL_FOLDERS[plan.checkpoint]
-    agent = None
-    summaries = {}
-    for stem, count in plan_flights(plan, flights).items():
-        seeds = list(range(plan.seed, plan.seed + count))
-        records = _flown(out / f"{stem}.records.json", seeds)
-        if records is None:
-            agent = agent or load_agent(checkpoint)
-            name = policy_name(agent, checkpoint)
-            records = fly_corridor(agent, stem, seeds, progress=progress, desc=f"{run.name}: {stem}")
+    corridors = {stem: list(range(plan.seed, plan.seed + count)) for stem, count in plan_flights(plan, flights).items()}
+    flown = {stem: _flown(out / f"{stem}.records.json", seeds) for stem, seeds in corridors.items()}
+    missing = {stem: seeds for stem, seeds in corridors.items() if flown[stem] is None}
+    if missing:
+        fly = _fly_in_processes if workers > 1 and len(missing) > 1 else _fly_here
+        for stem, (name, records) in fly(checkpoint, missing, progress=progress, run=run.name, workers=workers):
             write_corridor({name: records}, out, stem)
+            flown[stem] = records
+    summaries = {}
+    for stem, records in flown.items():
         summaries[stem] = summarise(records, len(records[0].layout))
         if say is not None:
             from torchrl_vaenav.evaluation.tables import flight_summary_line
 
             say(flight_summary_line(summaries[stem], title=f"{run.name} {checkpoint.name} on {stem}"))
     return summaries
+
+
+def _fly_here(checkpoint: Path, missing: dict[str, list[int]], *, progress: bool, run: str, workers: int):
+    """The missing corridors one after the other in this process: ``(stem, (policy name, records))``."""
+    from torchrl_vaenav.agent_io import load_agent  # the env factory and models: only when flying
+
+    agent = load_agent(checkpoint)
+    name = policy_name(agent, checkpoint)
+    for stem, seeds in missing.items():
+        yield stem, (name, fly_corridor(agent, stem, seeds, progress=progress, desc=f"{run}: {stem}"))
+
+
+def _fly_in_processes(checkpoint: Path, missing: dict[str, list[int]], *, progress: bool, run: str, workers: int):
+    """The missing corridors in up to ``workers`` spawned processes, yielded as each finishes."""
+    import concurrent.futures
+    import multiprocessing
+
+    from tqdm.auto import tqdm
+
+    pool = concurrent.futures.ProcessPoolExecutor(
+        max_workers=min(workers, len(missing)), mp_context=multiprocessing.get_context("spawn")
+    )
+    with pool, tqdm(total=len(missing), desc=f"{run}: test corridors", unit="corridor", disable=not progress) as bar:
+        jobs = {pool.submit(_fly_job, str(checkpoint), stem, seeds): stem for stem, seeds in missing.items()}
+        for job in concurrent.futures.as_completed(jobs):
+            bar.update(1)
+            yield jobs[job], job.result()
+
+
+def _fly_job(checkpoint: str, stem: str, seeds: list[int]) -> tuple[str, list[FlightRecord]]:
+    """One corridor's flights in a worker process of :func:`_fly_in_processes` (one torch thread: one core)."""
+    import torch
+
+    from torchrl_vaenav.agent_io import load_agent
+
+    torch.set_num_threads(1)
+    agent = load_agent(checkpoint)
+    return policy_name(agent, checkpoint), fly_corridor(agent, stem, seeds, progress=False)

@@ -30,6 +30,7 @@ from torchrl_vaenav.evaluation.metrics import mean_over_corridors
 from torchrl_vaenav.evaluation.plan import CHECKPOINT_FILES, fly_plan
 from torchrl_vaenav.models import ConvVAE, ModelSpec, make_agent, make_exploration, model_spec, resolve_trunk
 from torchrl_vaenav.objectives import CompiledTD3Loss, SharedTrunkTD3Loss, VAELoss
+from torchrl_vaenav.plan_config import expand_corridors
 from torchrl_vaenav.run_logs import RunLogger
 from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS
 from torchrl_vaenav.training import buffer as rb
@@ -262,7 +263,7 @@ class Trainer:
         layouts = self.cfg.eval.layouts
         if layouts is None:
             return self.evaluate(flights)
-        by_layout = {name: self.evaluate(flights, layout=name) for name in layouts}
+        by_layout = {n: self.evaluate(flights, layout=n) for n in expand_corridors(layouts, name="eval.layouts")}
         return {**mean_over_corridors(list(by_layout.values())), "layouts": by_layout}
 
     def _eval_and_keep_best(self, flights: int) -> dict:
@@ -385,8 +386,10 @@ def train(cfg: TrainConfig) -> TrainResult:
     try:
         result = trainer.run()
         if cfg.eval.final_flights and not result.interrupted:
-            out = Path(cfg.output_dir)
-            result.test = fly_plan(out, cfg.plan, flights=cfg.eval.final_flights, progress=cfg.progress)
+            out, e = Path(cfg.output_dir), cfg.eval
+            result.test = fly_plan(
+                out, cfg.plan, flights=e.final_flights, progress=cfg.progress, workers=e.final_workers
+            )
             checkpoint = CHECKPOINT_FILES[cfg.plan.checkpoint]
             final = {"checkpoint": checkpoint, "seed": cfg.plan.seed, "corridors": result.test}
             write_json_atomic(out / "final_eval.json", final)

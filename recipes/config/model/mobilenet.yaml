@@ -1,4 +1,2 @@
 # @package model
-name: mobilenet  # the other fields: ModelConfig defaults
-# one MobileNetV2 for actor and critics (null: the model's default, shared); separate: one per network
-trunk: null
+name: mobilenet  # the other fields: ModelConfig defaults (model.trunk: the model's own, one MobileNetV2 shared)
