@@ -16,8 +16,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from rliable import library as rly
-from rliable import metrics as rly_metrics
 
 from torchrl_vaenav.evaluation.records import FlightRecord
 
@@ -47,6 +45,8 @@ def equation_2(passed: np.ndarray, n_obstacles: int) -> float:
 
 
 def _bootstrap(values: np.ndarray, func: Callable[[np.ndarray], float], reps: int, seed: int) -> Interval:
+    from rliable import library as rly  # rliable imports scipy and pandas: only when an interval is computed
+
     matrix = np.asarray(values, dtype=float).reshape(-1, 1)  # runs x tasks, one task
     if matrix.shape[0] < 2 or np.all(matrix == matrix[0]):
         point = func(matrix)
@@ -113,6 +113,8 @@ def seed_aggregate(values: Sequence[float], *, reps: int = 5000, seed: int = 0) 
 
 @functools.lru_cache(maxsize=4096)
 def _seed_aggregate(values: tuple[float, ...], reps: int, seed: int) -> SeedAggregate:
+    from rliable import metrics as rly_metrics
+
     values = np.asarray(values, dtype=float)
     iqm = _bootstrap(values, lambda x: float(rly_metrics.aggregate_iqm(x)), reps, seed)
     mean = _bootstrap(values, lambda x: float(rly_metrics.aggregate_mean(x)), reps, seed)
