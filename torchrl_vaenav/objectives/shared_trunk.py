@@ -6,6 +6,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictParams, TensorDictSequential
 from torch import nn
+from torchrl.data import TensorSpec
 from torchrl.modules import ValueOperator
 from torchrl.objectives import TD3Loss
 
@@ -52,7 +53,8 @@ class SharedTrunkTD3Loss(TD3Loss):
         qvalue_network: its critic (a ``ValueOperator`` over a ``Critic`` whose front is the same trunk object).
 
     Keyword Args:
-        action_spec, **kwargs: as ``TD3Loss`` (``num_qvalue_nets``, ``policy_noise``, ``noise_clip``,
+        action_spec: the action's spec, as ``TD3Loss``'s.
+        **kwargs: the other keywords of ``TD3Loss`` (``num_qvalue_nets``, ``policy_noise``, ``noise_clip``,
             ``loss_function``, ...).
 
     Raises:
@@ -76,7 +78,14 @@ class SharedTrunkTD3Loss(TD3Loss):
     encoder_network_params: TensorDictParams
     target_encoder_network_params: TensorDictParams
 
-    def __init__(self, actor_network, qvalue_network, *, action_spec, **kwargs) -> None:
+    def __init__(
+        self,
+        actor_network: TensorDictModule,
+        qvalue_network: ValueOperator,
+        *,
+        action_spec: TensorSpec,
+        **kwargs: object,
+    ) -> None:
         actor_net = _inner(actor_network, _ACTOR_PREFIX, Actor, "actor_network")
         critic_net = _inner(qvalue_network, _CRITIC_PREFIX, Critic, "qvalue_network")
         if critic_net.front is not actor_net.front:
