@@ -151,16 +151,22 @@ def test_a_seeded_collection_with_two_local_workers_repeats(tmp_path, encode):
 @pytest.fixture(scope="module")
 def ray_cluster():
     import gc
+    from datetime import timedelta
 
     import ray  # in the dev extra: these tests run a real local cluster, they are not skipped
+    from torchrl.weight_update import _ray as ray_weights
 
     # ray.init forks its servers from this process: first free the cyclic garbage of the tests before (Trainers
     # and their replay buffers), since a fork is refused when the address space it would copy exceeds the
     # machine's memory
     gc.collect()
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield ray
-    ray.shutdown()
+    # the driver waits this long for each Ray collector to join the weight-sync group (TorchRL: 60 s): the actors
+    # start slower beside the other test workers of scripts/test.sh, so give them the test's own patience
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(ray_weights, "_DIST_TIMEOUT", timedelta(seconds=600))
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        yield ray
+        ray.shutdown()
 
 
 @pytest.mark.slow
