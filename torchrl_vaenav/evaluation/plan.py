@@ -92,8 +92,8 @@ def fly_plan(
     these flights is read, not flown again, so an interrupted evaluation resumes.
 
     ``workers`` > 1 flies up to that many corridors at once, each in a process of its own with one torch thread
-    (``eval.final_workers``): the same flights, record for record, in about ``1 / workers`` of the time once the
-    corridors outnumber the workers (each process first spends a few seconds importing and loading the pilot).
+    (``eval.final_workers``): the same flights, record for record, in about ``1 / workers`` of the time when the
+    corridors are as long and at least as many as the workers (each process first imports and loads the pilot).
 
     Returns:
         ``{stem: summary}`` in the plan's order (:func:`~torchrl_vaenav.evaluation.summarise` of each corridor).
