@@ -11,8 +11,8 @@ from smoke import smoke
 from torchrl_vaenav.checkpoint import CheckpointError
 from torchrl_vaenav.config import PlanConfig
 from torchrl_vaenav.evaluation.plan import fly_plan
-from torchrl_vaenav.evaluation.records import records_from_json
-from torchrl_vaenav.study import Study, command, parse, run_status
+from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json, records_to_json
+from torchrl_vaenav.study import Study, command, parse, run_status, summary_lines
 from torchrl_vaenav.training import train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,6 +116,29 @@ def test_train_flies_the_plan_with_the_seeds_and_file_names_of_evaluate(tmp_path
     (run / "best.pt").unlink(missing_ok=True)
     with pytest.raises(CheckpointError, match="best.pt"):
         fly_plan(run, PlanConfig(checkpoint="best", corridors=["train"]), flights=1)
+
+
+def _flights(passed: list[int]) -> list[FlightRecord]:
+    return [
+        FlightRecord(20000 + i, tuple(range(1, 10)), 4.0 * n, n, -1 if n == 9 else 1, False, 10, n == 9)
+        for i, n in enumerate(passed)
+    ]
+
+
+def test_the_summary_pools_each_named_test_set_and_lists_the_other_corridors(tmp_path):
+    """One line per corridor outside plan.sets, one per set: the mean over its corridors, as the report pools."""
+    plan = {"checkpoint": "best", "corridors": ["train", "random-5001..5002"], "sets": {"fresh": ["random-5001..5002"]}}
+    (tmp_path / "config.json").write_text(json.dumps({"plan": plan}))
+    (tmp_path / "eval_best").mkdir()
+    flights = {"train": [9, 9, 9, 9], "random-5001": [9, 9, 3, 0], "random-5002": [9, 0]}  # finish 4/4, 2/4, 1/2
+    for stem, passed in flights.items():
+        (tmp_path / "eval_best" / f"{stem}.records.json").write_text(records_to_json({"p": _flights(passed)}))
+    lines = summary_lines(tmp_path)
+    assert len(lines) == 2, lines
+    assert lines[0].split()[:3] == ["train", "finish", "100.0%"] and "(4 flights of best.pt)" in lines[0]
+    # fresh: finish (50% + 50%) / 2 = 50%; distance (21 + 18) / 2 = 19.5 m, not the 20 m of the 6 flights pooled
+    assert lines[1].split()[:3] == ["fresh", "finish", "50.0%"], lines[1]
+    assert "distance 19.5 m" in lines[1] and "(6 flights of best.pt, 2 corridors pooled)" in lines[1]
 
 
 @pytest.mark.slow

@@ -187,25 +187,31 @@ def run_status(run: Path) -> str | None:
 
 
 def summary_lines(run: Path) -> list[str]:
-    """One line per test corridor of a finished run: finish share, Eq. 2 and distance."""
+    """Finish share, Eq. 2 and distance of a finished run's test flights: one line per test corridor outside the
+    plan's named sets, then one per set (``plan.sets``), the mean over its corridors as the report pools it."""
     import json
 
-    from torchrl_vaenav.evaluation.metrics import summarise
+    from torchrl_vaenav.evaluation.metrics import mean_over_corridors, summarise
     from torchrl_vaenav.evaluation.plan import EVAL_FOLDERS
     from torchrl_vaenav.evaluation.records import records_from_json
-    from torchrl_vaenav.plan_config import PlanConfig, expand_corridors
+    from torchrl_vaenav.plan_config import PlanConfig, expand_corridors, plan_sets
 
     plan = PlanConfig(**(json.loads((run / "config.json").read_text()).get("plan") or {}))
-    lines = []
+    summaries = {}
     for stem in expand_corridors(plan.corridors):
         path = run / EVAL_FOLDERS[plan.checkpoint] / f"{stem}.records.json"
         records = next(iter(records_from_json(path.read_text(), source=str(path)).values()))
-        s = summarise(records, len(records[0].layout))
-        lines.append(
-            f"  {stem:<12} finish {100 * s['success_rate']:5.1f}%  Eq. 2 {100 * s['average_avoidance_rate']:5.1f}%  "
-            f"distance {s['average_distance_m']:4.1f} m  ({s['flights']} flights of {plan.checkpoint}.pt)"
-        )
-    return lines
+        summaries[stem] = summarise(records, len(records[0].layout))
+    sets = plan_sets(plan)
+    in_sets = {stem for members in sets.values() for stem in members}
+    rows = [(stem, s, "") for stem, s in summaries.items() if stem not in in_sets]
+    for name, members in sets.items():
+        rows.append((name, mean_over_corridors([summaries[m] for m in members]), f", {len(members)} corridors pooled"))
+    return [
+        f"  {name:<12} finish {100 * s['success_rate']:5.1f}%  Eq. 2 {100 * s['average_avoidance_rate']:5.1f}%  "
+        f"distance {s['average_distance_m']:4.1f} m  ({s['flights']} flights of {plan.checkpoint}.pt{pooled})"
+        for name, s, pooled in rows
+    ]
 
 
 def run_study(study: Study, *, train_py: Path, progress: bool = True) -> int:
