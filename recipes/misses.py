@@ -1,5 +1,6 @@
 """Which obstacles stop a recipe's test flights, and which way the flights missed their passages, from the
-committed flight records alone (no flying): one table per corridor family, summed over runs and corridors.
+committed flight records alone (no flying): one table summed over the runs and the corridors, then one row per
+corridor (its texture style, its order and shifts, its finish share).
 
     python recipes/misses.py results/confirm/stm_allnearmir__* --eval eval_best --corridors 'random-100*'
 
@@ -15,7 +16,7 @@ import fnmatch
 import sys
 from pathlib import Path
 
-from torchrl_vaenav.evaluation.misses import miss_table, pooled_misses
+from torchrl_vaenav.evaluation.misses import corridor_table, miss_table, pooled_misses
 from torchrl_vaenav.evaluation.records import records_from_json
 
 SUFFIX = ".records.json"
@@ -55,12 +56,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         corridors = corridor_records(args.runs, args.eval, args.corridors)
         table = miss_table(pooled_misses(corridors))
+        rows = corridor_table(corridors)
     except (FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     flights = sum(len(records) for _, records in corridors)
     print(f"{flights} flights on {len(corridors)} corridor(s) of {len(args.runs)} run(s), {args.eval}/{args.corridors}")
     print("\n".join(table))
+    print()
+    print("\n".join(rows))
     return 0
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from torchrl_vaenav.evaluation.misses import miss_counts, miss_side, miss_table, pooled_misses
+from torchrl_vaenav.evaluation.misses import corridor_table, miss_counts, miss_side, miss_table, pooled_misses
 from torchrl_vaenav.evaluation.records import FlightRecord, records_to_json
 from torchrl_vaenav.sim.layouts import make_layout
 
@@ -87,6 +87,21 @@ def test_pooling_rebuilds_each_corridor_from_its_name():
     assert pooled[3]["too low"] == 1 and pooled[9]["too far right"] == 1
     # O1 is first in train and fourth in random-1003: both flights reached it; O8, first there, only the second
     assert pooled[1]["reached"] == 2 and pooled[8]["reached"] == 1
+
+
+def test_the_corridor_rows_pool_the_runs_and_name_texture_order_and_shifts():
+    shifted = make_layout("random", np.random.default_rng(1003))
+    corridors = [
+        ("random-1003", [record(1, 9, -1, None, None, shifted)]),
+        ("random-1003", [record(2, 4, 9, 1.0, 2.1, shifted)]),
+    ]
+    rows = corridor_table(corridors)
+    assert len(rows) == 3  # header, rule, one corridor
+    assert rows[2].startswith(f"| random-1003 | {shifted.texture_style} | O8(+0.20) O7(+0.38) ")
+    assert rows[2].endswith("| 2 | 50.0% |")
+    assert corridor_table([("train", [record(1, 9, -1, None, None)])])[2] == (
+        "| train | 0 | O1 O2 O3 O4 O5 O6 O7 O8 O9 | 1 | 100.0% |"
+    )
 
 
 def test_the_recipe_prints_the_table_and_refuses_a_pattern_that_matches_nothing(tmp_path):

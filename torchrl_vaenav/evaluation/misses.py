@@ -81,16 +81,19 @@ def miss_counts(records: Sequence[FlightRecord], layout: Layout) -> dict[int, di
     return counts
 
 
+def _layout(stem: str) -> Layout:
+    from torchrl_vaenav.plan_config import corridor_of
+
+    layout, seed = corridor_of(stem)
+    return make_layout(layout, None if seed is None else np.random.default_rng(seed))
+
+
 def pooled_misses(corridors: Iterable[tuple[str, Sequence[FlightRecord]]]) -> dict[int, dict[str, int]]:
     """:func:`miss_counts` summed over ``(stem, records)`` pairs, each corridor rebuilt from its name
     (:func:`~torchrl_vaenav.plan_config.corridor_of`: ``train``, ``rearranged``, ``random-1001``, ...)."""
-    from torchrl_vaenav.plan_config import corridor_of
-
     total: dict[int, dict[str, int]] = {}
     for stem, records in corridors:
-        layout, seed = corridor_of(stem)
-        rng = None if seed is None else np.random.default_rng(seed)
-        for oid, c in miss_counts(records, make_layout(layout, rng)).items():
+        for oid, c in miss_counts(records, _layout(stem)).items():
             row = total.setdefault(oid, dict.fromkeys(c, 0))
             for key, n in c.items():
                 row[key] += n
@@ -108,4 +111,25 @@ def miss_table(counts: Mapping[int, Mapping[str, int]]) -> list[str]:
         share = f"{100 * c['stopped'] / c['reached']:.1f}%" if c["reached"] else "-"
         sides = " | ".join(str(c[s]) for s in MISS_SIDES)
         lines.append(f"| O{oid} | {c['reached']} | {c['stopped']} | {share} | {sides} |")
+    return lines
+
+
+def corridor_table(corridors: Iterable[tuple[str, Sequence[FlightRecord]]]) -> list[str]:
+    """A markdown table, one row per corridor name of the ``(stem, records)`` pairs (their records pooled): its
+    texture style (0: the train corridor's walls, floor and ceiling), its obstacle order with each lateral shift
+    (m), the flights and the share that finished."""
+    pooled: dict[str, list[FlightRecord]] = {}
+    for stem, records in corridors:
+        pooled.setdefault(stem, []).extend(records)
+    lines = [
+        "| corridor | texture style | order (lateral shift, m) | flights | finish share |",
+        "|---|---|---|---|---|",
+    ]
+    for stem, records in pooled.items():
+        layout = _layout(stem)
+        order = " ".join(f"O{o.id}({o.dy:+.2f})" if o.dy else f"O{o.id}" for o in layout.obstacles)
+        done = sum(r.success for r in records)
+        lines.append(
+            f"| {stem} | {layout.texture_style} | {order} | {len(records)} | {100 * done / len(records):.1f}% |"
+        )
     return lines
