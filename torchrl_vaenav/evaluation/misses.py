@@ -27,7 +27,8 @@ MISS_SIDES = ("too low", "too high", "too far left", "too far right")
 
 
 def _side(dy: float, dz: float) -> str:
-    """The miss of a point off a part's centre line by ``(dy, dz)`` on the axis that dominates."""
+    """The miss of a point off the part it hit by ``(dy, dz)`` (m; positive: on the part's +y side, above it),
+    on the axis that dominates."""
     if abs(dz) >= abs(dy):
         return "too low" if dz > 0 else "too high"
     return "too far right" if dy > 0 else "too far left"
