@@ -3,6 +3,7 @@
     python recipes/vae_depth.py results/vae_spread/vae.pt results/vae_shuffled/vae.pt
     python recipes/vae_depth.py A.pt B.pt --layouts train rearranged --frames 600 --seed 123 --out table.md
     python recipes/vae_depth.py results/vae_near4/vae.pt --layouts train --mirror --depth-range 4
+    python recipes/vae_depth.py recipes/vae/bothnear4.pt --layouts random-3001 random-3002 --depth-range 4
 
 The frames come from noisy scripted flights (``collect_frames``: the views a pilot meets), rendered once per
 corridor and shared by every VAE; the error is the mean absolute depth error (m) of the frames whose next
@@ -18,6 +19,7 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from torchrl_vaenav import keys
@@ -25,7 +27,8 @@ from torchrl_vaenav.agent_io import CHECKPOINT_KIND
 from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, load_vae, vae_from_state, write_text_atomic
 from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle
 from torchrl_vaenav.models import ConvVAE
-from torchrl_vaenav.sim.layouts import parse_order
+from torchrl_vaenav.plan_config import corridor_of
+from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, make_layout
 from torchrl_vaenav.training import collect_frames
 
 
@@ -57,9 +60,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--frames must be at least 1, got {args.frames}")
     if args.depth_range is not None and not 0 < args.depth_range <= 10:
         parser.error(f"--depth-range must lie in (0, 10] m (the camera's far plane is 10 m), got {args.depth_range}")
-    for layout in args.layouts:
-        try:
-            parse_order(layout)
+    corridors = {}
+    for stem in args.layouts:
+        try:  # random / shuffled: a new corridor at every reset; random-3002: that one corridor
+            corridors[stem] = (stem, None) if stem in DRAWN_LAYOUTS else corridor_of(stem)
         except ValueError as err:
             parser.error(f"--layouts: {err}")
     for path in args.vaes:
@@ -78,8 +82,11 @@ def main(argv: list[str] | None = None) -> int:
         "| corridor | VAE | " + " | ".join(f"O{i}" for i in range(1, 10)) + " | all (frames) |",
         "|---|---|" + "---|" * 10,
     ]
-    for layout in args.layouts:
-        frames = collect_frames(args.frames, layout=layout, seed=args.seed, progress=False)
+    for stem, (spec, layout_seed) in corridors.items():
+        layout = stem  # a fixed random corridor names its texture style (0: the train corridor's)
+        if layout_seed is not None and spec == "random":
+            layout += f" (texture {make_layout(spec, np.random.default_rng(layout_seed)).texture_style})"
+        frames = collect_frames(args.frames, layout=spec, layout_seed=layout_seed, seed=args.seed, progress=False)
         views = [(layout, frames)]
         if args.mirror:
             flipped = frames.clone()

@@ -3,6 +3,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from durable import durable, inode, record_fsyncs
@@ -12,6 +13,7 @@ from torchrl_vaenav import keys
 from torchrl_vaenav.checkpoint import load_vae
 from torchrl_vaenav.keys import AHEAD, NEXT_OBSTACLE
 from torchrl_vaenav.models import ConvVAE
+from torchrl_vaenav.sim.layouts import make_layout
 from torchrl_vaenav.training import collect_frames, depth_error_by_obstacle, depth_figure, fit_vae
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -28,6 +30,16 @@ def test_collect_frames(frames):
     assert 0 <= frames[keys.DEPTH].min() and frames[keys.DEPTH].max() <= 1
     assert set(frames[NEXT_OBSTACLE].tolist()) <= set(range(10))
     assert (frames[AHEAD][frames[NEXT_OBSTACLE] > 0] > -1.0).all()
+
+
+def test_collect_frames_flies_one_fixed_random_corridor_with_a_layout_seed():
+    first = make_layout("random", np.random.default_rng(3002)).order[0]
+    a = collect_frames(6, layout="random", layout_seed=3002, seed=0, progress=False)
+    b = collect_frames(6, layout="random", layout_seed=3002, seed=1, progress=False)  # other start noise, same corridor
+    assert a[NEXT_OBSTACLE].tolist() == [first] * 6 == b[NEXT_OBSTACLE].tolist()
+    assert torch.equal(
+        a[keys.PIXELS], collect_frames(6, layout="random", layout_seed=3002, seed=0, progress=False)[keys.PIXELS]
+    )
 
 
 def test_fit_lowers_the_loss_and_reports_per_obstacle(frames, tmp_path):
@@ -97,8 +109,13 @@ def test_fit_vae_recipe(tmp_path):
     rows = table.read_text().splitlines()
     mirrored = next(line for line in rows if line.startswith("| train, mirrored |"))
     assert mirrored.endswith("(24) |") and mirrored != row.replace("| train |", "| train, mirrored |")
+    # a fixed random corridor (random-3002: texture style 1) is named with its texture style
+    args = [str(tmp_path / "vae.pt"), "--frames", "8", "--layouts", "random-3002"]
+    fixed = subprocess.run([sys.executable, "recipes/vae_depth.py", *args], cwd=ROOT, capture_output=True, text=True)
+    assert fixed.returncode == 0 and f"| random-3002 (texture 1) | {tmp_path / 'vae.pt'} | " in fixed.stdout, fixed
     for bad, message in (
-        (["--layouts", "maze"], "--layouts: unknown layout 'maze'"),
+        (["--layouts", "maze"], "--layouts: unknown test corridor 'maze': unknown layout 'maze'"),
+        (["--layouts", "random-x"], "--layouts: unknown test corridor 'random-x'"),
         (["--frames", "0"], "--frames must be at least 1"),
         (["--depth-range", "0"], "--depth-range must lie in"),
         ([str(tmp_path / "losses.csv")], "losses.csv: checkpoint"),

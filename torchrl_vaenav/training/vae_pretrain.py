@@ -27,6 +27,7 @@ def collect_frames(
     frames: int,
     *,
     layout: LayoutSpec = "train",
+    layout_seed: int | None = None,
     seed: int = 0,
     action_noise: float = 0.5,
     progress: bool = True,
@@ -34,7 +35,9 @@ def collect_frames(
     """Fly the reference policy with Gaussian action noise (std ``action_noise``) and keep every frame.
 
     The noise makes flights wander and sometimes crash, so frames cover near misses and varied
-    positions, not only the scripted line.
+    positions, not only the scripted line. ``layout_seed`` fixes a ``random`` or ``shuffled`` corridor
+    (``layout="random", layout_seed=3002`` is the corridor ``random-3002``); without it such a layout is
+    drawn anew at every reset.
 
     Returns:
         A TensorDict of ``frames`` entries: ``pixels`` [3, 72, 178] uint8, ``depth`` [1, 72, 178]
@@ -42,7 +45,7 @@ def collect_frames(
     """
     if frames < 1:
         raise ValueError(f"frames must be at least 1, got {frames}")
-    sim = CorridorSim(layout=layout, seed=seed)
+    sim = CorridorSim(layout=layout, layout_seed=layout_seed, seed=seed)
     policy, rng = ReferencePolicy(), np.random.default_rng(seed)
     far, radius = sim.config.far, sim.config.uav_radius
     pixels, depth, nxt, ahead = [], [], [], []
