@@ -148,6 +148,36 @@ def run_recipe(*args, timeout=600):
     )
 
 
+def test_mobilenet_flies_on_its_batchnorm_running_statistics_and_trains_on_batch_statistics(tmp_path):
+    """BatchNorm in eval mode while the policy collects and is evaluated, in train mode in the TD3 updates."""
+    cfg = smoke(tmp_path, "mobilenet", **{"replay_buffer.batch_size": 4, "optim.utd_ratio": 0.02})
+    trainer = Trainer(cfg)
+    seen, updating = [], [False]
+    norms = [m for m in trainer.actor.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert norms, "mobilenet's MobileNetV2 has BatchNorm layers"
+    hook = norms[0].register_forward_pre_hook(lambda module, args: seen.append((updating[0], module.training)))
+    run_lanes = trainer.lanes.run
+
+    def lanes_run(*args, **kwargs):
+        updating[0] = True
+        try:
+            return run_lanes(*args, **kwargs)
+        finally:
+            updating[0] = False
+
+    trainer.lanes.run = lanes_run
+    try:
+        result = trainer.run()
+    finally:
+        hook.remove()
+        trainer.close()
+    assert result.counters.td3_updates > 0
+    flying = [training for during_update, training in seen if not during_update]
+    training = [training for during_update, training in seen if during_update]
+    assert flying and not any(flying), "the policy flew with BatchNorm on a frame's own statistics"
+    assert training and all(training), "a TD3 update ran BatchNorm on its running statistics"
+
+
 @pytest.mark.parametrize("model", ["single", "continuous", "stm", "mobilenet"])
 def test_train_recipe(tmp_path, model):
     extra = ["optim.utd_ratio=0.02", "replay_buffer.batch_size=4"] if model == "mobilenet" else []

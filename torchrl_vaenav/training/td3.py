@@ -241,11 +241,24 @@ class Trainer:
         """The evaluation env of the configured layout (``None`` before the first evaluation)."""
         return self._eval_envs.get(None)
 
+    def acting(self, acting: bool = True) -> None:
+        """Put the networks in the mode for flying (``acting=True``: collection, evaluation) or for the TD3 updates.
+
+        Flying runs them in eval mode, the updates in train mode: MobileNetV2's BatchNorm layers then fly on their
+        running statistics, as the checkpoint's test flights do (:func:`~torchrl_vaenav.agent_io.load_agent`), and
+        train on the statistics of each batch (the acting convention of DrQ-v2's ``eval_mode``). In train mode each
+        frame would be normalised by its own statistics: the same mobilenet checkpoint passes O1 in 0 of 30
+        flights in train mode against 23 of 30 in eval mode (docs/results.md). The VAE models have no BatchNorm or
+        dropout, so for them the modes compute the same."""
+        for module in (self.explore, self.qvalue, self.loss):
+            module.train(not acting)
+
     def evaluate(self, flights: int, layout: str | None = None) -> dict:
         """Fly ``flights`` deterministic flights from the start line (seeds ``eval.seed``, ``eval.seed + 1``, ...)
         on the corridor ``layout`` (default: the configured one; ``random`` / ``shuffled``: drawn anew at every
         flight; or a fixed corridor :func:`~torchrl_vaenav.config.corridor_of` reads: ``train``, ``7-5-8``,
-        ``random-3001``) and summarise them."""
+        ``random-3001``) and summarise them, with the networks in the mode for flying (:meth:`acting`)."""
+        self.acting()
         with self.timing("eval"):
             if layout not in self._eval_envs:
                 shape, layout_seed = (layout, None) if layout in (None, *DRAWN_LAYOUTS) else corridor_of(layout)
@@ -304,6 +317,7 @@ class Trainer:
         # stopped; a resumed run that refills its buffer collects with its policy
         continues = c.frames == 0 or self.buffer_restored
         init_random = max(cfg.collector.init_random_frames - c.frames, 0) if continues else 0
+        self.acting()  # before the collector exists: workers in other processes copy the policy in this mode
         collector = self.make_collection(cfg.collector.total_frames - c.frames, init_random)
         # updates start once the buffer holds the random initial frames (or, after a resume without the
         # buffer, as many frames collected by the current policy); a restored buffer holds them already
@@ -329,7 +343,9 @@ class Trainer:
                     bar.update(data.numel())
                     count_flights(data, c, self.history, self.logger)
                     if len(self.buffer) >= first_update:
+                        self.acting(False)
                         losses.update(self.lanes.run(vae_due.earned(data.numel()), td3_due.earned(data.numel()), stop))
+                        self.acting()
                         collector.update_weights()
                     if refresh_due.due(c.frames) and self.lanes.vae_trainable():
                         self.lanes.vae.refresh()
