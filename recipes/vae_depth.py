@@ -19,7 +19,6 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from torchrl_vaenav import keys
@@ -27,8 +26,8 @@ from torchrl_vaenav.agent_io import CHECKPOINT_KIND
 from torchrl_vaenav.checkpoint import CheckpointError, load_checkpoint, load_vae, vae_from_state, write_text_atomic
 from torchrl_vaenav.evaluation.depth import depth_error_by_obstacle
 from torchrl_vaenav.models import ConvVAE
-from torchrl_vaenav.plan_config import corridor_of
-from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, make_layout
+from torchrl_vaenav.plan_config import corridor_layout, corridor_of
+from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS
 from torchrl_vaenav.training import collect_frames
 
 
@@ -85,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     for stem, (spec, layout_seed) in corridors.items():
         layout = stem  # a fixed random corridor names its texture style (0: the train corridor's)
         if layout_seed is not None and spec == "random":
-            layout += f" (texture {make_layout(spec, np.random.default_rng(layout_seed)).texture_style})"
+            layout += f" (texture {corridor_layout(stem).texture_style})"
         frames = collect_frames(args.frames, layout=spec, layout_seed=layout_seed, seed=args.seed, progress=False)
         views = [(layout, frames)]
         if args.mirror:

@@ -162,3 +162,18 @@ def test_keys_that_change_no_training_are_one_list():
         assert section in fields and (not name or name in fields[section]), key
     assert not_learning("logger") and not_learning("plan.bars") and not_learning("optim.compile")
     assert not not_learning("optim") and not not_learning("optim.mirror") and not not_learning("eval.layouts")
+
+
+def test_corridor_layout_builds_the_corridor_a_name_stands_for():
+    import numpy as np
+
+    from torchrl_vaenav.plan_config import corridor_layout
+    from torchrl_vaenav.sim.layouts import REARRANGED_ORDER, make_layout
+
+    drawn = make_layout("random", np.random.default_rng(1003))
+    built = corridor_layout("random-1003")
+    assert built.order == drawn.order and [o.dy for o in built.obstacles] == [o.dy for o in drawn.obstacles]
+    assert built.texture_style == drawn.texture_style and built.obstacles[1].dy != 0.0
+    assert corridor_layout("rearranged").order == REARRANGED_ORDER and corridor_layout("7-5-8").order == (7, 5, 8)
+    with pytest.raises(ValueError, match="is drawn anew at every flight"):
+        corridor_layout("random")

@@ -15,8 +15,10 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from torchrl_vaenav.config_checks import choice, positive, seed, text
-from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, REARRANGED_ORDER, TRAIN_ORDER, parse_order
+from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS, REARRANGED_ORDER, TRAIN_ORDER, Layout, make_layout, parse_order
 
 PLAN_CHECKPOINTS = ("latest", "best")  # plan.checkpoint: latest.pt (the run's end) or best.pt (chosen on eval.layouts)
 BAR_FAMILIES = ("train", "rearranged", "random")  # plan.bars: the corridors a bar holds on (random: random-<N> pooled)
@@ -105,6 +107,13 @@ def corridor_of(stem: str) -> tuple[str | tuple[int, ...], int | None]:
     if layout in DRAWN_LAYOUTS:
         raise ValueError(f"test corridor {stem!r} is drawn anew at every flight; name a fixed one: {accepted}")
     return layout, None
+
+
+def corridor_layout(stem: str) -> Layout:
+    """The corridor a test corridor's name stands for, built: its obstacles (shifted, for ``random-<N>``) and its
+    texture style. Raises what :func:`corridor_of` raises."""
+    layout, layout_seed = corridor_of(stem)
+    return make_layout(layout, None if layout_seed is None else np.random.default_rng(layout_seed))
 
 
 def _same_corridor(stem: str):

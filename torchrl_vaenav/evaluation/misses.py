@@ -20,7 +20,8 @@ from collections.abc import Iterable, Mapping, Sequence
 import numpy as np
 
 from torchrl_vaenav.evaluation.records import FlightRecord
-from torchrl_vaenav.sim.layouts import Layout, make_layout
+from torchrl_vaenav.plan_config import corridor_layout
+from torchrl_vaenav.sim.layouts import Layout
 from torchrl_vaenav.sim.obstacles import PlacedObstacle
 
 MISS_SIDES = ("too low", "too high", "too far left", "too far right")
@@ -82,19 +83,12 @@ def miss_counts(records: Sequence[FlightRecord], layout: Layout) -> dict[int, di
     return counts
 
 
-def _layout(stem: str) -> Layout:
-    from torchrl_vaenav.plan_config import corridor_of
-
-    layout, seed = corridor_of(stem)
-    return make_layout(layout, None if seed is None else np.random.default_rng(seed))
-
-
 def pooled_misses(corridors: Iterable[tuple[str, Sequence[FlightRecord]]]) -> dict[int, dict[str, int]]:
     """:func:`miss_counts` summed over ``(stem, records)`` pairs, each corridor rebuilt from its name
-    (:func:`~torchrl_vaenav.plan_config.corridor_of`: ``train``, ``rearranged``, ``random-1001``, ...)."""
+    (:func:`~torchrl_vaenav.plan_config.corridor_layout`: ``train``, ``rearranged``, ``random-1001``, ...)."""
     total: dict[int, dict[str, int]] = {}
     for stem, records in corridors:
-        for oid, c in miss_counts(records, _layout(stem)).items():
+        for oid, c in miss_counts(records, corridor_layout(stem)).items():
             row = total.setdefault(oid, dict.fromkeys(c, 0))
             for key, n in c.items():
                 row[key] += n
@@ -127,7 +121,7 @@ def corridor_table(corridors: Iterable[tuple[str, Sequence[FlightRecord]]]) -> l
         "|---|---|---|---|---|",
     ]
     for stem, records in pooled.items():
-        layout = _layout(stem)
+        layout = corridor_layout(stem)
         order = " ".join(f"O{o.id}({o.dy:+.2f})" if o.dy else f"O{o.id}" for o in layout.obstacles)
         done = sum(r.success for r in records)
         lines.append(

@@ -13,15 +13,12 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
-import numpy as np
-
 from torchrl_vaenav.checkpoint import write_text_atomic
 from torchrl_vaenav.evaluation.compare import comparison_markdown, write_comparison_csv
 from torchrl_vaenav.evaluation.flights import fly_policy
 from torchrl_vaenav.evaluation.metrics import summarise
 from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json, records_to_json
-from torchrl_vaenav.plan_config import PlanConfig, corridor_of, plan_flights
-from torchrl_vaenav.sim.layouts import make_layout
+from torchrl_vaenav.plan_config import PlanConfig, corridor_layout, corridor_of, plan_flights
 
 CHECKPOINT_FILES = {"latest": "latest.pt", "best": "best.pt"}  # plan.checkpoint -> the file flown
 EVAL_FOLDERS = {"latest": "eval", "best": "eval_best"}  # plan.checkpoint -> where its flights are written
@@ -56,9 +53,7 @@ def write_corridor(results: Mapping[str, Sequence[FlightRecord]], out: str | Pat
     write_comparison_csv(results, out / f"{stem}.csv")
     write_text_atomic(out / f"{stem}.records.json", records_to_json(dict(results)))
     if any(not r.success for records in results.values() for r in records):
-        layout, layout_seed = corridor_of(stem)
-        rng = None if layout_seed is None else np.random.default_rng(layout_seed)
-        flight_ends_figure(results, out / f"{stem}.ends.png", layout=make_layout(layout, rng))
+        flight_ends_figure(results, out / f"{stem}.ends.png", layout=corridor_layout(stem))
     return table
 
 

@@ -247,9 +247,9 @@ class Trainer:
         Flying runs them in eval mode, the updates in train mode: MobileNetV2's BatchNorm layers then fly on their
         running statistics, as the checkpoint's test flights do (:func:`~torchrl_vaenav.agent_io.load_agent`), and
         train on the statistics of each batch (the acting convention of DrQ-v2's ``eval_mode``). In train mode each
-        frame would be normalised by its own statistics: the same mobilenet checkpoint passes O1 in 0 of 30
-        flights in train mode against 23 of 30 in eval mode (docs/results.md). The VAE models have no BatchNorm or
-        dropout, so for them the modes compute the same."""
+        frame would be normalised by its own statistics: the same mobilenet weights passed O1 in 0 of 10 flights in
+        train mode and in 61 of 100 in eval mode (``results/study/mobilenet_paper_budget__0``). The VAE models have
+        no BatchNorm or dropout, so for them the modes compute the same."""
         for module in (self.explore, self.qvalue, self.loss):
             module.train(not acting)
 
