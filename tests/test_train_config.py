@@ -42,6 +42,11 @@ BAD = [  # (field, value, message)
     ("env.start_spread", -0.5, f"env.start_spread {NUMBER} >= 0, got -0.5"),
     ("env.start_spread", 1.5, r"env\.start_spread must be a share in \[0, 1\], got 1\.5"),
     ("env.start_weights", 0.5, r"env\.start_weights must be null or a list of weights, one per obstacle slot 2\.\.9"),
+    (
+        "env.start_obstacle_weights",
+        3,
+        r"env\.start_obstacle_weights must be null or a list of weights, one per obstacle O1",
+    ),
     ("env.train_share", -0.5, f"env.train_share {NUMBER} >= 0, got -0.5"),
     ("env.train_share", 0.5, r"env\.layout must be one of \['random', 'shuffled'\], got 'train'"),
     ("env.shuffled_share", -0.5, f"env.shuffled_share {NUMBER} >= 0, got -0.5"),

@@ -52,6 +52,10 @@ class EnvConfig:
     # relative weights of the slots a spread start picks, one per slot 2..9 (the gap before O2, ..., before the
     # last obstacle), e.g. env.start_weights=[1,2,3,4,5,6,7,8]; null picks them uniformly. Needs start_spread > 0
     start_weights: list[float] | None = None
+    # relative weights of the *obstacles* a spread start is placed before, one per obstacle O1..O9 wherever the
+    # layout puts it (on a random corridor O9 stands in any slot), e.g. env.start_obstacle_weights=[1,1,1,1,1,1,1,3,3];
+    # an obstacle in the first slot has the start line before it. null: start_weights decides. Not with start_weights
+    start_obstacle_weights: list[float] | None = None
     # reaching the finish: terminal (the paper) or truncate (TD targets bootstrap beyond the finish; the end
     # wall moves out of the camera's range), for training and test flights alike
     finish: str = "terminal"
@@ -356,6 +360,21 @@ def _validate_env(env: EnvConfig) -> None:
             SimConfig(layout=env.layout, start_spread=env.start_spread, start_weights=tuple(env.start_weights))
         except ValueError as err:
             raise ValueError(f"env.start_weights: {err}") from None
+    if env.start_obstacle_weights is not None:
+        if not isinstance(env.start_obstacle_weights, list | tuple):
+            raise ValueError(
+                f"env.start_obstacle_weights must be null or a list of weights, one per obstacle O1..O9 (e.g. "
+                f"[1,1,1,1,1,1,1,3,3]), got {env.start_obstacle_weights!r}"
+            )
+        try:  # the simulator's own check: nine values, not beside start_weights, start_spread > 0
+            SimConfig(
+                layout=env.layout,
+                start_spread=env.start_spread,
+                start_weights=None if env.start_weights is None else tuple(env.start_weights),
+                start_obstacle_weights=tuple(env.start_obstacle_weights),
+            )
+        except ValueError as err:
+            raise ValueError(f"env.start_obstacle_weights: {err}") from None
     _choice("env.finish", env.finish, FINISHES)
     _positive("env.train_share", env.train_share, allow_zero=True)
     if env.train_share > 1:

@@ -86,6 +86,46 @@ def test_start_weights_need_spread_starts():
         SimConfig(start_weights=(1,) * 8)
 
 
+def test_start_obstacle_weights_follow_the_obstacle_on_random_corridors(make_sim):
+    """Starts weighted on O9 land in the gap before O9 wherever the drawn corridor puts it, and at the start line
+    when O9 stands first; a layout without O9 starts every flight at the start line."""
+    weights = (0,) * 8 + (1,)
+    sim = make_sim(seed=5, layout="random", start_spread=1.0, start_obstacle_weights=weights)
+    before_o9, at_line, slots = 0, 0, set()
+    for _ in range(60):
+        sim.reset()
+        obstacles = sim.layout.obstacles
+        slot = next(i for i, o in enumerate(obstacles) if o.id == 9)
+        x = sim.position[0]
+        if slot == 0:
+            assert x == 0.0, f"O9 first: the start line, got x = {x}"
+            at_line += 1
+        else:
+            assert abs(x - 0.5 * (obstacles[slot - 1].x1 + obstacles[slot].x0)) < 1e-9, f"not before O9 (slot {slot})"
+            before_o9 += 1
+            slots.add(slot)
+    assert before_o9 + at_line == 60 and len(slots) >= 4, f"O9 in {sorted(slots)}: the start follows it, not a slot"
+    no_o9 = make_sim(seed=6, layout="3-5-7", start_spread=1.0, start_obstacle_weights=weights)
+    for _ in range(5):
+        no_o9.reset()
+        assert no_o9.position[0] == 0.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"start_obstacle_weights": (1,) * 8}, "start_obstacle_weights got .*; accepted: None, or 9 non-negative"),
+        ({"start_obstacle_weights": (0,) * 9}, "with a positive sum"),
+        ({"start_obstacle_weights": [1] * 9}, "must be a tuple of numbers, got \\[1,"),
+        ({"start_obstacle_weights": (1,) * 9, "start_weights": (1,) * 8}, "both weight the spread starts"),
+        ({"start_obstacle_weights": (1,) * 9, "start_spread": 0.0}, "weights spread starts, but start_spread is 0"),
+    ],
+)
+def test_bad_start_obstacle_weights(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SimConfig(**{"start_spread": 0.5, **kwargs})
+
+
 def test_finish_truncates_and_moves_the_end_wall():
     terminal, truncate = CorridorSim(seed=0), CorridorSim(seed=0, finish="truncate")
     try:

@@ -133,6 +133,18 @@ def test_only_training_envs_weight_their_starts(tmp_path):
         trainer.close()
 
 
+def test_only_training_envs_weight_their_starts_by_obstacle(tmp_path):
+    weights = [1.0] * 7 + [3.0, 3.0]
+    overrides = {"env.layout": "random", "env.start_spread": 0.5, "env.start_obstacle_weights": weights}
+    trainer = Trainer(smoke(tmp_path, "single", **overrides))
+    try:
+        assert trainer.env.base_env.config.start_obstacle_weights == tuple(weights)
+        trainer.evaluate(1)
+        assert trainer.eval_env.base_env.config.start_obstacle_weights is None
+    finally:
+        trainer.close()
+
+
 def test_start_weights_match_the_layout(tmp_path):
     cfg = smoke(tmp_path, **{"env.start_spread": 0.5, "env.start_weights": [1.0] * 7})
     with pytest.raises(ValueError, match="env.start_weights: start_weights for layout 'train' got"):
@@ -172,6 +184,11 @@ def test_only_training_envs_mix_in_the_train_and_shuffled_corridors(tmp_path):
         ("env.train_share", 0.5, "env.layout must be one of \\['random', 'shuffled'\\], got 'train'"),
         ("env.shuffled_share", 0.5, "env.shuffled_share=0.5 mixes shuffled corridors into random ones"),
         ("env.start_weights", [1.0] * 8, "env.start_weights: .* weights spread starts, but start_spread is 0"),
+        (
+            "env.start_obstacle_weights",
+            [1.0] * 9,
+            "env.start_obstacle_weights: .* weights spread starts, but start_spread is 0",
+        ),
         ("env.finish", "bonus", "env.finish: unknown 'bonus'; accepted: \\['terminal', 'truncate'\\]"),
         ("optim.n_steps", 0, "optim.n_steps must be a finite integer > 0"),
     ],

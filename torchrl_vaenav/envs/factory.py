@@ -41,6 +41,9 @@ def make_base_env(
         max_steps=cfg.env.max_steps,
         start_spread=cfg.env.start_spread if training else 0.0,
         start_weights=tuple(cfg.env.start_weights) if training and cfg.env.start_weights is not None else None,
+        start_obstacle_weights=(
+            tuple(cfg.env.start_obstacle_weights) if training and cfg.env.start_obstacle_weights is not None else None
+        ),
         finish=cfg.env.finish,
         train_share=cfg.env.train_share if training and layout is None else 0.0,
         shuffled_share=cfg.env.shuffled_share if training and layout is None else 0.0,

@@ -52,6 +52,12 @@ class SimConfig:
             the second obstacle, ..., before the last), non-negative with a positive sum; ``None`` (the default)
             picks them uniformly. ``(1, 2, ..., 8)`` on a 9-obstacle corridor starts 8 times as many spread
             flights before the last obstacle as before the second. Needs ``start_spread > 0``.
+        start_obstacle_weights: relative weights of the *obstacles* a spread start is placed before, one per
+            obstacle id 1..9 (O1, ..., O9) wherever the layout puts it, non-negative with a positive sum: on a
+            random or shuffled corridor the start lands before the obstacle, not before a slot. An obstacle in
+            the first slot has the start line before it, so a spread start picked for it starts there; an
+            obstacle the layout does not hold is never picked. ``None`` (the default) leaves the slots to
+            ``start_weights``; the two exclude each other. Needs ``start_spread > 0``.
         finish: what reaching the end of the corridor does: ``"terminal"`` (the paper: the episode
             terminates) or ``"truncate"`` (the episode is truncated, so a TD target bootstraps from the
             value beyond the finish, and the end wall stands ``far`` + 1 m beyond the finish line, out of
@@ -84,6 +90,7 @@ class SimConfig:
     renderer: str = "tiny"
     start_spread: float = 0.0
     start_weights: tuple[float, ...] | None = None
+    start_obstacle_weights: tuple[float, ...] | None = None
     finish: str = "terminal"
     train_share: float = 0.0
     shuffled_share: float = 0.0
@@ -117,6 +124,7 @@ class SimConfig:
         if not isinstance(self.start_spread, int | float) or not 0 <= self.start_spread <= 1:
             raise ValueError(f"start_spread must be a share in [0, 1], got {self.start_spread!r}")
         self._check_start_weights()
+        self._check_start_obstacle_weights()
         if not isinstance(self.train_share, int | float) or not 0 <= self.train_share <= 1:
             raise ValueError(f"train_share must be a share in [0, 1], got {self.train_share!r}")
         if self.train_share > 0 and (self._order not in DRAWN_LAYOUTS or self.layout_seed is not None):
@@ -155,6 +163,28 @@ class SimConfig:
             raise ValueError(f"start_weights for layout {self.layout!r} got {weights!r}; {accepted}")
         if self.start_spread == 0:
             raise ValueError(f"start_weights={weights!r} weights spread starts, but start_spread is 0")
+
+    def _check_start_obstacle_weights(self) -> None:
+        weights = self.start_obstacle_weights
+        if weights is None:
+            return
+        accepted = (
+            f"accepted: None, or {MAX_OBSTACLES} non-negative finite weights, one per obstacle O1..O{MAX_OBSTACLES}, "
+            "with a positive sum"
+        )
+        if not isinstance(weights, tuple) or not all(
+            isinstance(w, int | float) and not isinstance(w, bool) and math.isfinite(w) and w >= 0 for w in weights
+        ):
+            raise ValueError(f"start_obstacle_weights must be a tuple of numbers, got {weights!r}; {accepted}")
+        if len(weights) != MAX_OBSTACLES or sum(weights) <= 0:
+            raise ValueError(f"start_obstacle_weights got {weights!r}; {accepted}")
+        if self.start_weights is not None:
+            raise ValueError(
+                f"start_weights={self.start_weights!r} and start_obstacle_weights={weights!r} both weight the spread "
+                "starts: give one (slots or obstacles), not both"
+            )
+        if self.start_spread == 0:
+            raise ValueError(f"start_obstacle_weights={weights!r} weights spread starts, but start_spread is 0")
 
     @property
     def dt(self) -> float:

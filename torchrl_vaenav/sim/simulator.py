@@ -173,8 +173,8 @@ class CorridorSim:
     # ----------------------------------------------------------------------------------- episode
     def reset(self, *, seed: int | None = None) -> Observation:
         """Start a flight at the start line with a seeded jitter of the start point (or, for a share
-        ``start_spread`` of flights, in the gap before a random obstacle slot, drawn uniformly or by
-        ``start_weights``)."""
+        ``start_spread`` of flights, in the gap before a random obstacle slot, drawn uniformly, by
+        ``start_weights`` or by ``start_obstacle_weights``)."""
         self._check_open()
         if seed is not None:
             self.seed(seed)
@@ -209,7 +209,15 @@ class CorridorSim:
         # the draw is made only when spreading, so start_spread=0 keeps the generator's sequence as it was
         if cfg.start_spread > 0 and len(obstacles) > 1 and rng.uniform() < cfg.start_spread:
             weights = cfg.start_weights
-            if weights is None:
+            if cfg.start_obstacle_weights is not None:  # one weight per obstacle id, wherever the layout puts it
+                p = np.asarray([cfg.start_obstacle_weights[o.id - 1] for o in obstacles], dtype=float)
+                if p.sum() > 0:
+                    slot = int(rng.choice(len(p), p=p / p.sum()))
+                    if slot == 0:  # the start line stands before the first slot's obstacle
+                        return self._start_line_position()
+                else:  # no obstacle of this layout is weighted: its spread start is the start line
+                    return self._start_line_position()
+            elif weights is None:
                 slot = int(rng.integers(1, len(obstacles)))
             else:  # one weight per slot 2..n (validated by SimConfig against the layout's length)
                 p = np.asarray(weights, dtype=float)
@@ -219,8 +227,11 @@ class CorridorSim:
             y = rng.uniform(-HALF_WIDTH + margin, HALF_WIDTH - margin)
             z = rng.uniform(margin, CORRIDOR_HEIGHT - margin)
             return np.array([x, y, z])
-        j = cfg.start_jitter
-        dy, dz = rng.uniform(-j, j, size=2) if j > 0 else (0.0, 0.0)
+        return self._start_line_position()
+
+    def _start_line_position(self) -> np.ndarray:
+        j = self.config.start_jitter
+        dy, dz = self._rng.uniform(-j, j, size=2) if j > 0 else (0.0, 0.0)
         return np.array([0.0, dy, 0.5 * CORRIDOR_HEIGHT + dz])
 
     def step(self, action) -> tuple[Observation, float, bool, bool, Events]:
