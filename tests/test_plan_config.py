@@ -99,7 +99,10 @@ def test_flights_per_corridor_and_named_sets():
         "dev": ["random-1001", "random-1002", "random-1003"],
         "fresh": ["random-5001", "random-5002", "random-5003"],
     }
-    assert parse_bar("fresh.finish >= 0.8", plan.sets) == ("fresh", "finish", 0.8)
+    assert parse_bar("fresh.finish >= 0.8", plan.sets) == ("fresh", "finish", 0.8, False)
+    with pytest.raises(ValueError, match=r"plan\.bars states every fresh\.finish twice"):
+        validate_plan(dataclasses.replace(plan, bars=["every fresh.finish >= 0.7", "every fresh.finish >= 0.6"]))
+    validate_plan(dataclasses.replace(plan, bars=["fresh.finish >= 0.8", "every fresh.finish >= 0.7"]))
     with pytest.raises(ValueError, match=r"plan\.flights gives a corridor two counts"):
         validate_plan(dataclasses.replace(plan, flights={"random-1001..1002": 3, "random-1002": 4}))
 
@@ -129,9 +132,12 @@ def test_allnearmir_val_declares_the_protocol_of_issue_42():
         **{f"random-{n}": 30 for n in range(5001, 5011)},
     }
     assert sum(flights.values()) == 800
-    bars = {parse_bar(b, cfg.plan.sets)[:2]: parse_bar(b, cfg.plan.sets)[2] for b in cfg.plan.bars}
-    assert bars[("train", "finish")] == 0.95 and bars[("rearranged", "finish")] == 0.9
-    assert bars[("fresh", "finish")] == bars[("dev", "finish")] == 0.8 and bars[("fresh", "distance")] == 34
+    bars = {(b.family, b.metric, b.every): b.value for b in (parse_bar(t, cfg.plan.sets) for t in cfg.plan.bars)}
+    assert bars[("train", "finish", False)] == 0.95 and bars[("rearranged", "finish", False)] == 0.9
+    assert bars[("fresh", "finish", False)] == bars[("dev", "finish", False)] == 0.8
+    assert bars[("fresh", "distance", False)] == 34
+    # issue 42: no seed under 70% on any test corridor family
+    assert all(bars[(f, "finish", True)] == 0.7 for f in ("train", "rearranged", "dev", "fresh"))
     # everything but the split is allnearmir's
     same = dataclasses.replace(cfg, eval=base.eval, plan=base.plan, output_dir=base.output_dir)
     assert same == base

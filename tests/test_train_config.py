@@ -279,7 +279,10 @@ def test_corridor_of_a_test_corridor_name(stem, parsed):
 
 
 def test_parse_bar():
-    assert parse_bar("random.distance >= 34") == ("random", "distance", 34.0)
+    assert parse_bar("random.distance >= 34") == ("random", "distance", 34.0, False)
+    assert parse_bar("every train.finish >= 0.7") == ("train", "finish", 0.7, True)
+    with pytest.raises(ValueError, match=r"cannot read 'each train\.finish >= 0\.7'; accepted: .*'every <family>"):
+        parse_bar("each train.finish >= 0.7")
 
 
 def test_an_explicit_layout_from_the_command_line():

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -54,8 +55,8 @@ class PlanConfig:
     seed: int = TEST_SEED  # the first test flight's seed (start jitter), a non-negative integer
     # the bars, each "<family>.<metric> >= <least value>": family train, rearranged, random (the random-<N> corridors
     # pooled) or a name of plan.sets; metric finish (share of flights that pass all nine obstacles), eq2 (Equation 2)
-    # or distance (m); each held by the IQM over the first `seeds` seeds. A list, so that a recipe inheriting another
-    # replaces its bars
+    # or distance (m); each held by the IQM over the first `seeds` seeds, or with "every " before it by each of them
+    # ("every train.finish >= 0.7": no seed under 70%). A list, so that a recipe inheriting another replaces its bars
     bars: list[str] = field(default_factory=list)
     seeds: int = 3  # the seeds the bars are held over (IQM of the first `seeds` seeds)
     # what the recipe changes against the paper's method, one short phrase each (the docs' recipe table)
@@ -183,27 +184,42 @@ def plan_sets(plan: PlanConfig) -> dict[str, list[str]]:
     return {name: expand_corridors(members, name=f"plan.sets.{name}") for name, members in plan.sets.items()}
 
 
-def parse_bar(text: str, sets=()) -> tuple[str, str, float]:
-    """``"train.finish >= 0.9"`` -> ``("train", "finish", 0.9)``; ``sets``: the plan's set names, families too.
+class Bar(NamedTuple):
+    """One of ``plan.bars``: ``metric`` on ``family`` at least ``value``, held by the IQM over the seeds, or with
+    ``every`` by each seed (the least of them)."""
+
+    family: str
+    metric: str
+    value: float
+    every: bool = False
+
+
+def parse_bar(text: str, sets=()) -> Bar:
+    """``"train.finish >= 0.9"`` -> ``Bar("train", "finish", 0.9)`` (the IQM over seeds holds it);
+    ``"every train.finish >= 0.7"`` -> ``Bar("train", "finish", 0.7, every=True)`` (each seed holds it). ``sets``:
+    the plan's set names, families too.
 
     Raises:
         ValueError: another shape, an unknown family or metric, or a share outside [0, 1].
     """
     families = [*BAR_FAMILIES, *sets]
-    accepted = f"'<family>.<metric> >= <value>', family in {families}, metric in {list(BAR_METRICS)}"
-    match = re.fullmatch(r"\s*(\w+)\.(\w+)\s*>=\s*([0-9.]+)\s*", text) if isinstance(text, str) else None
+    accepted = (
+        f"'<family>.<metric> >= <value>' (the IQM over seeds) or 'every <family>.<metric> >= <value>' (each seed), "
+        f"family in {families}, metric in {list(BAR_METRICS)}"
+    )
+    match = re.fullmatch(r"\s*(every\s+)?(\w+)\.(\w+)\s*>=\s*([0-9.]+)\s*", text) if isinstance(text, str) else None
     if match is None:
         raise ValueError(f"plan.bars: cannot read {text!r}; accepted: {accepted}")
-    family, metric = match.group(1), match.group(2)
+    family, metric = match.group(2), match.group(3)
     choice("plan.bars (corridor family or set)", family, families)
     choice(f"plan.bars ({text!r}: metric)", metric, BAR_METRICS)
     try:
-        value = float(match.group(3))
+        value = float(match.group(4))
     except ValueError:
-        raise ValueError(f"plan.bars: {match.group(3)!r} in {text!r} is not a number") from None
+        raise ValueError(f"plan.bars: {match.group(4)!r} in {text!r} is not a number") from None
     if metric != "distance" and value > 1:
         raise ValueError(f"plan.bars: {family}.{metric} is a share in [0, 1], got {value!r}")
-    return family, metric, value
+    return Bar(family, metric, value, every=match.group(1) is not None)
 
 
 def validate_plan(plan: PlanConfig) -> PlanConfig:
@@ -228,10 +244,10 @@ def validate_plan(plan: PlanConfig) -> PlanConfig:
         raise ValueError(f"plan.bars must be a list of '<family>.<metric> >= <value>', got {plan.bars!r}")
     seen = set()
     for bar in plan.bars:
-        family, metric, _ = parse_bar(bar, plan.sets)
-        if (family, metric) in seen:
-            raise ValueError(f"plan.bars states {family}.{metric} twice")
-        seen.add((family, metric))
+        family, metric, _, every = parse_bar(bar, plan.sets)
+        if (family, metric, every) in seen:
+            raise ValueError(f"plan.bars states {'every ' if every else ''}{family}.{metric} twice")
+        seen.add((family, metric, every))
         if family == "random" and not any(corridor_of(s)[0] == "random" for s in corridors):
             raise ValueError("plan.bars: random holds on held-out random corridors; add random-<N> to plan.corridors")
         if family in ("train", "rearranged") and family not in corridors:

@@ -68,7 +68,7 @@ def test_a_run_is_held_to_the_bars_its_config_records(tmp_path):
     plan = {
         "recipe": "mine",
         "checkpoint": "best",
-        "bars": ["train.finish >= 0.75", "train.eq2 >= 0.9", "rearranged.distance >= 30"],
+        "bars": ["train.finish >= 0.75", "train.eq2 >= 0.9", "rearranged.distance >= 30", "every train.finish >= 0.6"],
         "seeds": 2,
         "departures": ["a lever"],
     }
@@ -88,7 +88,9 @@ def test_a_run_is_held_to_the_bars_its_config_records(tmp_path):
     assert (
         "rearranged corridor finish 62.5%, Eq. 2 " in line and "distance 22.5 m (bar 30.0 m: missed by 7.5 m)" in line
     )
-    assert line.endswith("Bars met: 1 of 3.") and every.startswith("    - over all 3 seeds: train corridor finish")
+    # the bar every seed must meet is judged by the least of the plan's seeds (50%), not by their IQM
+    assert "(each seed: finish 75.0%, 50.0%, bar 60.0%: missed by 10.0 points)" in line
+    assert line.endswith("Bars met: 1 of 4.") and every.startswith("    - over all 3 seeds: train corridor finish")
     assert rb.side_by_side(groups, plans)[4] == "- mine: a lever."
 
 

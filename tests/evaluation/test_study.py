@@ -177,7 +177,8 @@ def test_report_recipe_end_to_end(tmp_path):
     )
     assert "Eq. 2 97.2% (bar 86.4%: met), distance 27.0 m (bar 22.6 m: met)" in paper
     assert "rearranged corridor finish 75.0%, Eq. 2 97.2% (bar 70.0%: met)" in paper and "held-out" not in paper
-    assert paper.endswith("Bars met: 3 of 4.")
+    assert "distance 27.0 m (each seed: Eq. 2 97.2%, bar 70.0%: met)" in paper
+    assert paper.endswith("Bars met: 5 of 6.")
     missing = subprocess.run(
         [sys.executable, "recipes/report.py", "--study", tmp_path / "nothing"], cwd=ROOT, capture_output=True, text=True
     )
@@ -282,7 +283,8 @@ def test_a_selection_recipe_is_held_to_its_bars_with_best_pt(tmp_path):
     assert line.startswith("- papernearmir (runs `stm_papernearmir`), best.pt, IQM over seeds 0, 1, 2: ")
     assert "train corridor finish 100.0% (bar 80.0%: met), Eq. 2 100.0% (bar 86.4%: met), distance 36.0 m" in line
     assert "rearranged corridor finish 100.0%, Eq. 2 100.0% (bar 70.0%: met)" in line
-    assert line.endswith("Bars met: 4 of 4.")
+    assert "(each seed: Eq. 2 100.0%, 100.0%, 100.0%, bar 86.4%: met)" in line
+    assert line.endswith("Bars met: 6 of 6.")
 
 
 def test_the_study_page_adds_the_recipe_runs_bars(tmp_path):

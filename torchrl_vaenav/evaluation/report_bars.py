@@ -171,6 +171,17 @@ def figures_text(fig: Mapping[str, SeedAggregate], bars: Mapping[str, float] | N
     return ", ".join(cells)
 
 
+def every_text(fig: Mapping[str, SeedAggregate], bars: Mapping[str, float]) -> str:
+    """``" (each seed: finish 92.0%, 64.0%, 97.0%, bar 70.0%: missed by 6.0 points)"``: the bars every seed must
+    meet (``"every <family>.<metric> >= <value>"``), judged by the least seed; ``""`` where there are none."""
+    cells = []
+    for metric, bar in bars.items():
+        values = fig[metric].values
+        shown = ", ".join(value_text(metric, v) for v in values)
+        cells.append(f"{LABELS[metric]} {shown}, bar {value_text(metric, bar)}: {verdict(min(values), bar, metric)}")
+    return f" (each seed: {'; '.join(cells)})" if cells else ""
+
+
 def plan_families(plan: PlanConfig) -> list[str]:
     """The families a plan's figures are given on: train, rearranged and random (the random-<N> corridors pooled;
     left out where the plan's sets hold all of them and no bar names it), then the plan's sets."""
@@ -215,22 +226,25 @@ def recipe_lines(group: str, runs: Sequence[StudyRun], plan: PlanConfig) -> list
     """A recipe's bars over its first ``plan.seeds`` seeds, each met or missed by how much, with more seeds a line
     with the figures over all of them, and last its split (:func:`split_line`)."""
     prefix = BEST if plan.checkpoint == "best" else ""
-    bars: dict[str, dict[str, float]] = {}
+    bars: dict[str, dict[str, float]] = {}  # family -> {metric: least IQM}
+    every: dict[str, dict[str, float]] = {}  # family -> {metric: least value of each seed}
     for text in plan.bars:
-        family, metric, value = parse_bar(text, plan.sets)
-        bars.setdefault(family, {})[metric] = value
+        bar = parse_bar(text, plan.sets)
+        (every if bar.every else bars).setdefault(bar.family, {})[bar.metric] = bar.value
     runs = by_seed(runs)
     held = runs[: plan.seeds]
     parts, met, total = [], 0, 0
     for family in plan_families(plan):
-        fig, due = figures(held, prefix + family, plan.sets), bars.get(family, {})
-        total += len(due)
+        fig, due, each = figures(held, prefix + family, plan.sets), bars.get(family, {}), every.get(family, {})
+        total += len(due) + len(each)
         if fig is None:
-            if due:
-                parts.append(f"{family_name(family, plan)} not flown (its {len(due)} bar(s): missed)")
+            if due or each:
+                parts.append(f"{family_name(family, plan)} not flown (its {len(due) + len(each)} bar(s): missed)")
             continue
-        met += sum(fig[m].iqm.point >= v for m, v in due.items())
-        parts.append(f"{family_name(family, plan)} {figures_text(fig, due)}")
+        met += sum(fig[m].iqm.point >= v for m, v in due.items()) + sum(
+            min(fig[m].values) >= v for m, v in each.items()
+        )
+        parts.append(f"{family_name(family, plan)} {figures_text(fig, due)}" + every_text(fig, each))
     source = "" if group == plan.recipe else f" (runs `{group}`)"
     seeds = ", ".join(str(r.seed) for r in held)
     few = "" if len(held) >= plan.seeds else f"; the bars ask for {plan.seeds}"

@@ -22,7 +22,8 @@ plan:
   corridors: [train, rearranged, random-1001, random-1002, random-1003]
   bars: ["train.finish >= 0.95", "train.eq2 >= 0.95", "train.distance >= 34",
     "rearranged.finish >= 0.9", "rearranged.eq2 >= 0.85", "rearranged.distance >= 34",
-    "random.finish >= 0.8", "random.eq2 >= 0.8", "random.distance >= 34"]
+    "random.finish >= 0.8", "random.eq2 >= 0.8", "random.distance >= 34",
+    "every train.finish >= 0.7", "every rearranged.finish >= 0.7", "every random.finish >= 0.7"]
   departures: [finish as a truncation, frozen VAE of the depth within 4 m over random and train corridors,
     3-step targets, half of the training flights start before a random obstacle,
     a third each of train / shuffled / random corridors, half of each TD3 batch mirrored, best.pt chosen on random corridors]

@@ -20,7 +20,9 @@ plan:
   bars: ["train.finish >= 0.95", "train.eq2 >= 0.95", "train.distance >= 34",
     "rearranged.finish >= 0.9", "rearranged.eq2 >= 0.85", "rearranged.distance >= 34",
     "dev.finish >= 0.8", "dev.eq2 >= 0.8", "dev.distance >= 34",
-    "fresh.finish >= 0.8", "fresh.eq2 >= 0.8", "fresh.distance >= 34"]
+    "fresh.finish >= 0.8", "fresh.eq2 >= 0.8", "fresh.distance >= 34",
+    "every train.finish >= 0.7", "every rearranged.finish >= 0.7", "every dev.finish >= 0.7",
+    "every fresh.finish >= 0.7"]
   departures: [finish as a truncation, frozen VAE of the depth within 4 m over random and train corridors,
     3-step targets, half of the training flights start before a random obstacle,
     a third each of train / shuffled / random corridors, half of each TD3 batch mirrored,

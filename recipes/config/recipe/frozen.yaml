@@ -14,5 +14,6 @@ optim:
   n_steps: 3
 plan:
   recipe: frozen
-  bars: ["train.eq2 >= 0.864", "train.distance >= 22.6", "train.finish >= 0.8", "rearranged.eq2 >= 0.70"]
+  bars: ["train.eq2 >= 0.864", "train.distance >= 22.6", "train.finish >= 0.8", "rearranged.eq2 >= 0.70",
+    "every train.eq2 >= 0.864", "every rearranged.eq2 >= 0.70"]
   departures: [finish as a truncation, frozen VAE fitted on poses over the corridor, 3-step targets]
