@@ -122,25 +122,20 @@ def test_only_training_envs_spread_their_starts(tmp_path):
         trainer.close()
 
 
-def test_only_training_envs_weight_their_starts(tmp_path):
-    weights = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
-    trainer = Trainer(smoke(tmp_path, "single", **{"env.start_spread": 0.5, "env.start_weights": weights}))
-    try:
-        assert trainer.env.base_env.config.start_weights == tuple(weights)
-        trainer.evaluate(1)
-        assert trainer.eval_env.base_env.config.start_weights is None
-    finally:
-        trainer.close()
-
-
-def test_only_training_envs_weight_their_starts_by_obstacle(tmp_path):
-    weights = [1.0] * 7 + [3.0, 3.0]
-    overrides = {"env.layout": "random", "env.start_spread": 0.5, "env.start_obstacle_weights": weights}
+@pytest.mark.parametrize(
+    ("key", "weights", "layout"),
+    [
+        ("start_weights", [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], "train"),  # by slot
+        ("start_obstacle_weights", [1.0] * 7 + [3.0, 3.0], "random"),  # by obstacle, wherever it stands
+    ],
+)
+def test_only_training_envs_weight_their_starts(tmp_path, key, weights, layout):
+    overrides = {"env.layout": layout, "env.start_spread": 0.5, f"env.{key}": weights}
     trainer = Trainer(smoke(tmp_path, "single", **overrides))
     try:
-        assert trainer.env.base_env.config.start_obstacle_weights == tuple(weights)
+        assert getattr(trainer.env.base_env.config, key) == tuple(weights)
         trainer.evaluate(1)
-        assert trainer.eval_env.base_env.config.start_obstacle_weights is None
+        assert getattr(trainer.eval_env.base_env.config, key) is None
     finally:
         trainer.close()
 
