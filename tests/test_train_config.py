@@ -54,6 +54,7 @@ BAD = [  # (field, value, message)
     ("vae.depth_range", 12.0, r"vae\.depth_range must be at most the camera's far plane, 10\.0 m, got 12\.0"),
     ("env.shuffled_share", 1.5, r"env\.shuffled_share must be a share in \[0, 1\], got 1\.5"),
     ("env.shuffled_share", 0.5, r"env\.layout must be 'random', got 'train'"),
+    ("env.curriculum", [[100, 0.5, 0.0]], r"env\.curriculum\[0\] \(stage until 100 frames\): .*got 'train'"),
     ("env.finish", "bonus", r"env\.finish: unknown 'bonus'; accepted: \['terminal', 'truncate'\]"),
     ("model.name", "resnet", r"model\.name: unknown model 'resnet'; accepted: \['single'"),
     ("model.name", ["stm"], r"model\.name: unknown model \['stm'\]"),

@@ -7,8 +7,9 @@ them directly. :func:`validate` rejects impossible values with a message naming 
 from __future__ import annotations
 
 import re
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -65,6 +66,12 @@ class EnvConfig:
     # with layout random: the share of *training* resets (in [0, 1]) that fly a shuffled corridor (the train
     # corridor's obstacles in a new order) instead of a new random one; train_share + shuffled_share <= 1
     shuffled_share: float = 0.0
+    # a curriculum of the *training* resets' corridors: stages [until_frames, train_share, shuffled_share] with
+    # increasing until_frames; until a stage's frames the resets mix with its shares,
+    # after the last stage with train_share / shuffled_share above. E.g. with layout random,
+    # env.curriculum=[[10000,1,0],[20000,0.5,0.5]]: the train corridor, then it and shuffled ones, then the mix
+    # configured above. null: that mix throughout. Needs the envs in the main process (backend=local, encode=main)
+    curriculum: list[Any] | None = None  # stages of three numbers each (validated here, not by the schema)
 
 
 @dataclass
@@ -269,6 +276,13 @@ def validate(cfg: TrainConfig, *, check_files: bool = True) -> TrainConfig:
     resolve_trunk(cfg.model.name, cfg.model.trunk)  # raises for an unknown trunk or "shared" on a latent model
     _validate_vae(cfg.vae, check_files=check_files)
     _validate_collector(cfg.collector)
+    if cfg.env.curriculum is not None:
+        if cfg.collector.backend != "local" or cfg.collector.encode != "main":
+            raise ValueError(
+                "env.curriculum changes the mix of the training envs' resets from the main process: it needs "
+                f"collector.backend=local and collector.encode=main, got {cfg.collector.backend} and "
+                f"{cfg.collector.encode}"
+            )
     _positive("replay_buffer.capacity", cfg.replay_buffer.capacity, integer=True)
     _positive("replay_buffer.batch_size", cfg.replay_buffer.batch_size, integer=True)
     _flag("replay_buffer.checkpoint", cfg.replay_buffer.checkpoint)
@@ -376,6 +390,13 @@ def _validate_env(env: EnvConfig) -> None:
         except ValueError as err:
             raise ValueError(f"env.start_obstacle_weights: {err}") from None
     _choice("env.finish", env.finish, FINISHES)
+    _validate_mix(env)
+    if env.curriculum is not None:
+        _validate_curriculum(env)
+
+
+def _validate_mix(env: EnvConfig) -> None:
+    """The training resets' mix: ``train_share`` and ``shuffled_share`` with a layout they can draw from."""
     _positive("env.train_share", env.train_share, allow_zero=True)
     if env.train_share > 1:
         raise ValueError(f"env.train_share must be a share in [0, 1], got {env.train_share!r}")
@@ -397,6 +418,40 @@ def _validate_env(env: EnvConfig) -> None:
             f"env.train_share + env.shuffled_share must be at most 1 (shares of the training resets), got "
             f"{env.train_share!r} + {env.shuffled_share!r}"
         )
+
+
+def _validate_curriculum(env: EnvConfig) -> None:
+    """Each stage ``[until_frames, train_share, shuffled_share]``: frames increasing, shares as the base ones."""
+    accepted = "a list of stages [until_frames, train_share, shuffled_share], e.g. [[10000,1,0],[20000,0.5,0.5]]"
+    if not isinstance(env.curriculum, list | tuple) or not env.curriculum:
+        raise ValueError(f"env.curriculum must be null or {accepted}; got {env.curriculum!r}")
+    before = 0
+    for i, stage in enumerate(env.curriculum):
+        if not isinstance(stage, list | tuple) or len(stage) != 3:
+            raise ValueError(f"env.curriculum[{i}] must be [until_frames, train_share, shuffled_share]; got {stage!r}")
+        until, train, shuffled = stage
+        if isinstance(until, float) and until.is_integer():
+            until = int(until)  # a YAML list of numbers reads 10000 as 10000.0 under list[list[float]]
+        _positive(f"env.curriculum[{i}] until_frames", until, integer=True)
+        if until <= before:
+            raise ValueError(
+                f"env.curriculum's until_frames must increase from stage to stage; stage {i} has {until} after {before}"
+            )
+        before = until
+        try:  # the mix's own checks: shares in [0, 1], at most 1 together, a layout each share can draw from
+            _validate_mix(replace(env, train_share=train, shuffled_share=shuffled, curriculum=None))
+        except ValueError as err:
+            raise ValueError(f"env.curriculum[{i}] (stage until {until} frames): {err}") from None
+
+
+def layout_mix(env: EnvConfig, frames: int) -> tuple[float, float]:
+    """``(train_share, shuffled_share)`` of the training resets after ``frames`` env frames: those of the first
+    ``env.curriculum`` stage whose ``until_frames`` is above ``frames``, else ``env.train_share`` and
+    ``env.shuffled_share``."""
+    for until, train, shuffled in env.curriculum or ():
+        if frames < until:
+            return float(train), float(shuffled)
+    return env.train_share, env.shuffled_share
 
 
 def _validate_vae(vae: VAEConfig, *, check_files: bool = True) -> None:

@@ -9,8 +9,9 @@ from torchrl.data.postprocs import MultiStep
 
 from torchrl_vaenav import keys
 from torchrl_vaenav.checkpoint import save_vae
-from torchrl_vaenav.config import validate
+from torchrl_vaenav.config import EnvConfig, layout_mix, validate
 from torchrl_vaenav.models import ConvVAE, model_spec
+from torchrl_vaenav.sim import CorridorSim
 from torchrl_vaenav.training import Trainer, buffer_keys, collect_pose_frames, make_env
 from torchrl_vaenav.training.buffer import STEPS, loss_keys, n_step_returns, refresh_states, stored
 
@@ -283,3 +284,83 @@ def test_annealed_exploration_needs_the_policy_in_the_main_process(tmp_path):
     cfg = smoke(tmp_path, **{"collector.exploration_final_scale": 0.0, "collector.encode": "worker"})
     with pytest.raises(ValueError, match="needs collector.backend=local and collector.encode=main"):
         validate(cfg)
+
+
+@pytest.mark.parametrize(
+    ("curriculum", "changes", "match"),
+    [
+        ([[200, 1.0, 0.0], [100, 0.5, 0.5]], {}, "until_frames must increase from stage to stage; stage 1 has 100"),
+        ([[100, 1.5, 0.0]], {}, "env.curriculum\\[0\\] \\(stage until 100 frames\\): env.train_share must be a share"),
+        ([[100, 0.0, 0.5]], {"env.layout": "shuffled"}, "env.curriculum\\[0\\] .*mixes shuffled corridors"),
+        ([[100, 0.7, 0.7]], {}, "env.curriculum\\[0\\] .*must be at most 1"),
+        ([100, 1.0, 0.0], {}, "env.curriculum\\[0\\] must be \\[until_frames, train_share, shuffled_share\\]"),
+        ([], {}, "env.curriculum must be null or a list of stages"),
+        ([[100, 1.0, 0.0]], {"collector.encode": "worker"}, "needs collector.backend=local and collector.encode=main"),
+    ],
+)
+def test_bad_curricula(tmp_path, curriculum, changes, match):
+    cfg = smoke(tmp_path, **{"env.layout": "random", "env.curriculum": curriculum, **changes})
+    with pytest.raises(ValueError, match=match):
+        validate(cfg)
+
+
+def test_layout_mix_follows_the_curriculum_stages():
+    env = EnvConfig(
+        layout="random", train_share=0.34, shuffled_share=0.33, curriculum=[[1000, 1, 0], [2000.0, 0.5, 0.5]]
+    )
+    assert [layout_mix(env, f) for f in (0, 999, 1000, 1999, 2000, 5000)] == [
+        (1.0, 0.0), (1.0, 0.0), (0.5, 0.5), (0.5, 0.5), (0.34, 0.33), (0.34, 0.33)
+    ]  # fmt: skip
+    assert layout_mix(EnvConfig(layout="random", train_share=0.5), 0) == (0.5, 0.0)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_curriculum_moves_the_training_envs_on_and_leaves_the_eval_env(tmp_path, workers):
+    overrides = {"env.layout": "random", "env.train_share": 0.2, "env.curriculum": [[200, 1.0, 0.0]]}
+    trainer = Trainer(smoke(tmp_path, "single", **overrides, **{"collector.num_workers": workers}))
+    try:
+        assert trainer.env.base_env.layout_mix() == (1.0, 0.0)  # the first stage, from the first reset
+        collection = trainer.make_collection(100)
+        assert collection.collector.env.layout_mix() == ((1.0, 0.0) if workers == 1 else [(1.0, 0.0)] * workers)
+        collection.set_layout_mix(0.5, 0.25)  # what the loop does when a stage ends, in every worker
+        assert collection.collector.env.layout_mix() == ((0.5, 0.25) if workers == 1 else [(0.5, 0.25)] * workers)
+        collection.shutdown()
+        if workers == 1:
+            trainer.run()  # passes 200 frames: the configured mix from there
+            assert trainer.env.base_env.layout_mix() == (0.2, 0.0)
+            assert trainer.eval_env.base_env.layout_mix() == (0.0, 0.0)
+    finally:
+        trainer.close()
+
+
+def test_a_resumed_run_starts_in_the_stage_of_its_frames(tmp_path):
+    overrides = {"env.layout": "random", "env.curriculum": [[100, 1.0, 0.0], [400, 0.0, 0.5]]}
+    cfg = smoke(tmp_path, "single", **overrides, **{"collector.total_frames": 200})
+    first = Trainer(cfg)
+    try:
+        first.run()
+    finally:
+        first.close()
+    for workers in (1, 2):  # the main process's env, or the workers' envs the resumed run's collector builds
+        changes = {"collector.total_frames": 300, "collector.num_workers": workers, "resume": True}
+        trainer = Trainer(smoke(tmp_path, "single", **overrides, **changes))
+        try:
+            assert trainer.counters.frames == 200 and trainer.env.base_env.layout_mix() == (0.0, 0.5)
+            collection = trainer.make_collection(100)
+            assert collection.collector.env.layout_mix() == ((0.0, 0.5) if workers == 1 else [(0.0, 0.5)] * 2)
+            collection.shutdown()
+        finally:
+            trainer.close()
+
+
+def test_set_layout_mix_flies_the_train_corridor_from_the_next_reset():
+    sim = CorridorSim(layout="random", width=32, height=16, seed=0)
+    try:
+        sim.reset()
+        sim.set_layout_mix(1.0, 0.0)
+        sim.reset()
+        assert [o.id for o in sim.layout.obstacles] == list(range(1, 10))
+        with pytest.raises(ValueError, match="train_share \\+ shuffled_share must be at most 1"):
+            sim.set_layout_mix(0.7, 0.7)
+    finally:
+        sim.close()

@@ -130,6 +130,15 @@ class CorridorEnv(EnvBase):
         )
         return TensorDict(out, batch_size=(), device=self.device)
 
+    def set_layout_mix(self, train_share: float, shuffled_share: float) -> None:
+        """The shares of the later resets that fly the train corridor and a shuffled one
+        (:meth:`CorridorSim.set_layout_mix`); a ``ParallelEnv`` of these envs passes the call to each worker."""
+        self.sim.set_layout_mix(train_share, shuffled_share)
+
+    def layout_mix(self) -> tuple[float, float]:
+        """``(train_share, shuffled_share)`` of the later resets."""
+        return self.sim.config.train_share, self.sim.config.shuffled_share
+
     def rng_state(self) -> str:
         """The simulator generator's state (JSON text), for checkpoints; see :meth:`set_rng_state`."""
         return self.sim.rng_state()

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from torchrl.envs import Compose, InitTracker, RewardSum, TransformedEnv
 
-from torchrl_vaenav.config import TrainConfig
+from torchrl_vaenav.config import TrainConfig, layout_mix
 from torchrl_vaenav.envs.corridor import CorridorEnv
 from torchrl_vaenav.models import ConvVAE
 from torchrl_vaenav.sim.layouts import LayoutSpec
@@ -23,14 +23,18 @@ def make_base_env(
     layout: LayoutSpec | None = None,
     layout_seed: int | None = None,
     training: bool = False,
+    frames: int = 0,
 ) -> CorridorEnv:
     """The configured :class:`CorridorEnv`, without transforms.
 
     ``layout`` (and ``layout_seed`` for ``"random"`` or ``"shuffled"``) override the configuration's layout.
     Only a ``training`` env spreads its starts (``env.start_spread``), any other starts at the start line; only a
     ``training`` env of the configured layout mixes in the train corridor (``env.train_share``) and
-    shuffled corridors (``env.shuffled_share``).
+    shuffled corridors (``env.shuffled_share``), or with ``env.curriculum`` the mix of its stage after ``frames``
+    env frames (:func:`~torchrl_vaenav.config.layout_mix`; the trainer moves the envs on to the next stages).
     """
+    mixes = training and layout is None
+    train_share, shuffled_share = layout_mix(cfg.env, frames) if mixes else (0.0, 0.0)
     return CorridorEnv(
         seed=seed,
         layout=cfg.env.layout if layout is None else layout,
@@ -45,8 +49,8 @@ def make_base_env(
             tuple(cfg.env.start_obstacle_weights) if training and cfg.env.start_obstacle_weights is not None else None
         ),
         finish=cfg.env.finish,
-        train_share=cfg.env.train_share if training and layout is None else 0.0,
-        shuffled_share=cfg.env.shuffled_share if training and layout is None else 0.0,
+        train_share=train_share,
+        shuffled_share=shuffled_share,
     )
 
 
@@ -71,7 +75,7 @@ def make_env(
     :func:`make_base_env` and :func:`make_state_transforms` for what ``training`` changes).
 
     Examples:
-        >>> from torchrl_vaenav.config import TrainConfig
+        >>> from torchrl_vaenav.config import TrainConfig, layout_mix
         >>> from torchrl_vaenav.models import ConvVAE
         >>> env = make_env(TrainConfig(), ConvVAE(), seed=0)
         >>> env.reset()["state"].shape

@@ -46,6 +46,7 @@ DEPARTURES = {
     "env.start_spread": "a share of the training flights starts before a random obstacle slot, not at the start line",
     "env.train_share": "a share of the training resets on the train corridor",
     "env.shuffled_share": "a share of the training resets on the train corridor's obstacles in a new order",
+    "env.curriculum": "the training resets' mix of train, shuffled and random corridors changes in stages over the run",
     "env.finish": "the finish ends a flight as a truncation (the target bootstraps), the end wall out of the camera's "
     "range; the rewards are Table 3's",
     "vae.init": "the VAE is fitted before RL and loaded from this file (recipes/fit_vae.py: frames rendered from poses "

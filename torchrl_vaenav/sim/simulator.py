@@ -151,6 +151,12 @@ class CorridorSim:
     def events(self) -> Events:
         return self._events
 
+    def set_layout_mix(self, train_share: float, shuffled_share: float) -> None:
+        """Fly the train corridor at a share ``train_share`` of the later resets and a shuffled one at
+        ``shuffled_share`` (a layout drawn at every reset: :class:`SimConfig`'s fields of those names, checked as
+        they are); the current flight keeps its corridor. A training curriculum's stages call it."""
+        self.config = dataclasses.replace(self.config, train_share=train_share, shuffled_share=shuffled_share)
+
     def seed(self, seed: int | None) -> None:
         """Reseed the simulator's only generator."""
         self._rng = np.random.default_rng(seed)

@@ -234,6 +234,17 @@ class WorkerCollection:
     def __iter__(self):
         return iter(self.collector)
 
+    def set_layout_mix(self, train_share: float, shuffled_share: float) -> None:
+        """Set the mix of the collecting envs' later resets (:meth:`CorridorEnv.set_layout_mix
+        <torchrl_vaenav.envs.CorridorEnv.set_layout_mix>`): the main process's env, or each ``ParallelEnv`` worker's.
+        The envs of worker collectors (``encode=worker``, Ray) are out of reach: ``RuntimeError``."""
+        if not isinstance(self.collector, Collector):
+            raise RuntimeError(
+                f"the envs of collector.backend={self.backend} collector.encode={self.encode} run in worker "
+                "collectors out of this process's reach; set_layout_mix needs backend=local, encode=main"
+            )
+        self.collector.env.set_layout_mix(train_share, shuffled_share)
+
     def update_weights(self) -> None:
         """Send the current policy (and, for Ray, encoder) weights to the workers."""
         if isinstance(self._carrier, PolicyWithEncoder):

@@ -23,7 +23,7 @@ from torchrl.objectives import SoftUpdate, TD3Loss
 
 from torchrl_vaenav.agent_io import CHECKPOINT_KIND
 from torchrl_vaenav.checkpoint import load_vae, write_json_atomic
-from torchrl_vaenav.config import TrainConfig, corridor_of, resolve_device, validate
+from torchrl_vaenav.config import TrainConfig, corridor_of, layout_mix, resolve_device, validate
 from torchrl_vaenav.envs.factory import make_base_env, make_env, make_state_transforms
 from torchrl_vaenav.evaluation import fly_policy, summarise
 from torchrl_vaenav.evaluation.metrics import mean_over_corridors
@@ -158,7 +158,7 @@ def make_collector(
     seeds = np.random.SeedSequence([cfg.seed, frames_done]).generate_state(cc.num_workers)
     return WorkerCollection(
         policy,
-        make_base_env=functools.partial(make_base_env, cfg, training=True),
+        make_base_env=functools.partial(make_base_env, cfg, training=True, frames=frames_done),
         make_env=functools.partial(_make_env_for, cfg),
         transforms=functools.partial(make_state_transforms, cfg, vae, training=True),
         vae=vae,
@@ -217,6 +217,9 @@ class Trainer:
         # from scratch and drops the partial logs of the attempt before
         if cfg.resume and (self.out / "latest.pt").is_file():
             resume(self)
+        # the training resets' mix where the run stands (env.curriculum's stage); the loop moves on to the next
+        self.layout_mix = layout_mix(cfg.env, self.counters.frames)
+        self.env.base_env.set_layout_mix(*self.layout_mix)
         self.lanes = make_lanes(cfg, self)  # over the buffer the resume left
         self.logger = RunLogger(self.out, cfg, resume_step=self.counters.frames if cfg.resume else None)
 
@@ -339,6 +342,7 @@ class Trainer:
                     )
                     self.checkpoints.wrote()
                     self.annealing.step(data.numel(), c.frames)
+                    self._follow_curriculum(collector, bar)
                     data = data.reshape(-1)
                     bar.update(data.numel())
                     count_flights(data, c, self.history, self.logger)
@@ -369,6 +373,17 @@ class Trainer:
                 collector.shutdown()
         self.save()
         return self._finish(interrupted=stop.requested)
+
+    def _follow_curriculum(self, collector: WorkerCollection, bar) -> None:
+        """Move the training envs on to ``env.curriculum``'s stage of the frames done (from their next resets)."""
+        mix = layout_mix(self.cfg.env, self.counters.frames)
+        if mix != self.layout_mix:
+            collector.set_layout_mix(*mix)
+            self.layout_mix = mix
+            bar.write(
+                f"env.curriculum: from {self.counters.frames} frames the training resets fly the train corridor at "
+                f"a share {mix[0]:g} and shuffled corridors at {mix[1]:g}"
+            )
 
     def _transitions(self, data):
         """What a collector batch stores: its transitions, or with ``optim.n_steps`` > 1 their n-step returns."""
