@@ -12,7 +12,15 @@ from torchrl_vaenav.checkpoint import CheckpointError
 from torchrl_vaenav.config import PlanConfig
 from torchrl_vaenav.evaluation.plan import fly_plan
 from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json, records_to_json
-from torchrl_vaenav.study import Study, command, parse, run_status, summary_lines
+from torchrl_vaenav.study import (
+    Study,
+    command,
+    extension_sources,
+    parse,
+    run_status,
+    start_extensions,
+    summary_lines,
+)
 from torchrl_vaenav.training import train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -164,3 +172,69 @@ def test_a_study_goes_on_past_a_failed_run_names_it_and_resumes(tmp_path):
     assert out.returncode == 0, out.stdout + out.stderr[-3000:]
     assert (done / "result.json").read_bytes() == result and run_status(broken) is None
     assert "finished already" in (s.folder / "study.log").read_text()
+
+
+def _finished_run(folder: Path) -> None:
+    for name in ("latest.pt", "best.pt", "result.json", "summary.json", "config.json"):
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_text(name)
+    for name in ("eval_best/train.records.json", "csv/scalars/eval/success_rate.csv", "replay_buffer-200-ab/meta"):
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_text(name)
+
+
+def test_extend_starts_the_missing_runs_from_copies_without_their_test_flights(tmp_path):
+    origin = tmp_path / "old" / "spread"
+    _finished_run(origin / "stm__0")
+    _finished_run(origin / "stm__1")
+    s, _ = parse(["recipe=spread", "seeds=0,1", f"root={tmp_path / 'new'}", f"extend={origin}"])
+    runs = s.run_dirs("stm")
+    (runs[1] / "latest.pt").parent.mkdir(parents=True)
+    (runs[1] / "latest.pt").write_text("extended before")  # copied by an earlier call: resumes where it is
+    sources = extension_sources(s, runs)
+    assert sources == {runs[0]: origin / "stm__0"}
+    start_extensions(sources)
+    kept = sorted(str(p.relative_to(runs[0])) for p in runs[0].rglob("*") if p.is_file())
+    assert kept == [
+        "best.pt", "config.json", "csv/scalars/eval/success_rate.csv", "latest.pt", "replay_buffer-200-ab/meta"
+    ]  # fmt: skip
+    assert (origin / "stm__0" / "result.json").is_file() and (origin / "stm__0" / "eval_best").is_dir()
+    assert (runs[1] / "latest.pt").read_text() == "extended before"
+
+
+@pytest.mark.parametrize(
+    ("words", "match"),
+    [
+        (["extend=nowhere"], "extend=nowhere: no such study folder"),
+        (["extend={origin}", "seeds=0,3"], "has no run to start from for .*stm__3 \\(no latest.pt\\)"),
+    ],
+)
+def test_extend_names_what_it_cannot_start_from(tmp_path, words, match):
+    origin = tmp_path / "old"
+    _finished_run(origin / "stm__0")
+    s, _ = parse(["recipe=spread", f"root={tmp_path / 'new'}", *(w.format(origin=origin) for w in words)])
+    with pytest.raises(FileNotFoundError, match=match):
+        extension_sources(s, s.run_dirs("stm"))
+
+
+def test_extend_refuses_the_studys_own_folder(tmp_path):
+    with pytest.raises(ValueError, match="extend= names this study's own folder"):
+        parse(["recipe=spread", f"root={tmp_path}", f"extend={tmp_path / 'spread'}"])
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_a_study_extends_the_runs_of_another_to_a_larger_budget(tmp_path):
+    root, kept = tmp_path / "study", "replay_buffer.keep_last_dump=true"
+    out = study("recipe=spread", "seeds=0", "lanes=1", f"root={root}", *TINY, kept, cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr[-3000:]
+    origin = Study("spread", (0,), None, 1, root, (*TINY, kept)).folder
+    before = (origin / "stm__0" / "result.json").read_bytes()
+    longer = [*(w for w in TINY if not w.startswith("collector.total_frames")), "collector.total_frames=300", kept]
+    out = study("recipe=spread", "seeds=0", "lanes=1", f"root={root}", *longer, f"extend={origin}", cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr[-3000:]
+    assert "starts from" in out.stdout and "with its replay buffer dump replay_buffer-200-" in out.stdout
+    run = Study("spread", (0,), None, 1, root, tuple(longer)).folder / "stm__0"
+    assert json.loads((run / "result.json").read_text())["counters"]["frames"] == 300, "continued, not restarted"
+    assert run_status(run) is None  # its own test flights, flown after the extension
+    assert (origin / "stm__0" / "result.json").read_bytes() == before  # the origin is left as it was

@@ -230,6 +230,50 @@ NOT_LEARNING = {
 }
 
 
+# What a resumed run may change beside the keys of NOT_LEARNING: its budget (to extend it), the periodic evaluation
+# and the test plan (they change no training), whether the buffer is dumped and its last dump kept, and vae.init (a
+# resumed run's VAE comes from its checkpoint; the path differs between checkouts)
+RESUMABLE = (
+    "collector.total_frames",
+    "eval",
+    "plan",
+    "replay_buffer.checkpoint",
+    "replay_buffer.keep_last_dump",
+    "vae.init",
+)
+
+
+def resume_changes(saved: dict, cfg: TrainConfig) -> list[str]:
+    """``"<key>: <saved> -> <now>"`` for each key whose value in a checkpoint's saved configuration (``saved``:
+    :meth:`TrainConfig.to_dict` of the run) differs from ``cfg``'s and that a resume may not change (all but
+    :data:`NOT_LEARNING` and :data:`RESUMABLE`). A key the saved configuration lacks (a run of an older version)
+    counts with its default."""
+    now, before, defaults = _flat(cfg.to_dict()), _flat(saved), _flat(TrainConfig().to_dict())
+    changes = []
+    for key, value in now.items():
+        if not_learning(key) or any(key == k or key.startswith(k + ".") for k in RESUMABLE):
+            continue
+        old = before.get(key, defaults.get(key))
+        if _plain(old) != _plain(value):
+            changes.append(f"{key}: {old!r} -> {value!r}")
+    return changes
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _plain(value):
+    """Lists and tuples alike (a checkpoint's JSON-like config holds lists)."""
+    return [_plain(v) for v in value] if isinstance(value, list | tuple) else value
+
+
 def not_learning(key: str) -> bool:
     """Whether ``key`` (``optim.compile``, ``plan.bars``, ``logger``) is, or lies under, a key of :data:`NOT_LEARNING`;
     a section counts when all its keys do."""

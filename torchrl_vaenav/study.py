@@ -12,13 +12,25 @@ one continues from its ``latest.pt``, and every run then flies the test flights 
 ``<root>/<recipe>[__<overrides>]/<model>__<seed>``; the jobs' output goes to ``<that folder>/study.log``. A failed
 run does not stop the others: the driver names each at the end (with its ``error.txt``) and exits with status 1.
 ``python -m torchrl_vaenav report --collect <root>/<recipe> ...`` reports them.
+
+``extend=<study folder>`` starts each run this study's folder lacks from a copy of that folder's run of the same
+model and seed, without its test flights (``result.json``, ``eval/``, ``eval_best/``): with a larger
+``collector.total_frames`` the copies continue from their ``latest.pt`` (and the replay buffer dump that
+``replay_buffer.keep_last_dump=true`` kept) instead of starting over, and the originals stay as they were. A
+resumed run refuses a configuration that changes what it learns (only the budget, ``eval``, ``plan`` and the keys
+that change no learning may differ).
+
+    python -m torchrl_vaenav study recipe=allnearmir_val seeds=0,1 collector.total_frames=60000 \
+        extend=runs/study/allnearmir_val__replay_buffer.keep_last_dump-true
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -33,9 +45,12 @@ OPTIONS = {
     "models": "comma-separated models (default: the recipe's, stm)",
     "lanes": "runs at once, one torch thread each (default 2, the 2-core machine's cores)",
     "root": "where the recipe's folder goes (default runs/study)",
+    "extend": "a study folder whose runs this study's missing ones start from (copied without test flights)",
 }
 ERROR_FILE = "error.txt"  # recipes/train.py writes a failed multirun job's one line there
 POLL_S = 5.0
+# what an extended run leaves behind of its origin: the marks of a finished run and its test flights
+NOT_EXTENDED = ("result.json", "final_eval.json", "summary.json", ERROR_FILE, "eval", "eval_best", "hydra")
 
 
 @dataclass(frozen=True)
@@ -46,6 +61,7 @@ class Study:
     lanes: int
     root: Path
     overrides: tuple[str, ...]
+    extend: Path | None = None  # a study folder whose runs the missing ones of this study start from
 
     @property
     def folder(self) -> Path:
@@ -66,7 +82,7 @@ def usage() -> str:
     lines = [f"  {name + '=':<{width + 1}}  {text}" for name, text in OPTIONS.items()]
     return (
         "usage: python -m torchrl_vaenav study recipe=<name> [seeds=0,1,2] [models=stm] [lanes=2] [root=runs/study]"
-        " [--dry-run] [<train override> ...]\n\n"
+        " [extend=<study folder>] [--dry-run] [<train override> ...]\n\n"
         + (__doc__ or "")
         + "\noptions:\n"
         + "\n".join(lines)
@@ -122,8 +138,56 @@ def parse(argv: list[str]) -> tuple[Study, bool]:
         lanes=lanes[0],
         root=Path(known.get("root", "runs/study")),
         overrides=tuple(overrides),
+        extend=Path(known["extend"]) if known.get("extend") else None,
     )
+    if study.extend is not None and study.extend.resolve() == study.folder.resolve():
+        raise ValueError(
+            f"extend= names this study's own folder, {study.folder}; give the folder of the runs to extend"
+        )
     return study, dry
+
+
+def extension_sources(study: Study, runs: list[Path]) -> dict[Path, Path]:
+    """``{run: its origin}`` for each run folder of ``runs`` that ``study.extend`` is to start (one this study
+    has no ``latest.pt`` in yet; a run copied before resumes where it is).
+
+    Raises:
+        FileNotFoundError: ``study.extend`` is not a folder, or lacks the ``latest.pt`` of a run to start.
+    """
+    if study.extend is None:
+        return {}
+    if not study.extend.is_dir():
+        raise FileNotFoundError(f"extend={study.extend}: no such study folder")
+    todo = {run: study.extend / run.name for run in runs if not (run / "latest.pt").is_file()}
+    missing = [str(origin) for origin in todo.values() if not (origin / "latest.pt").is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"extend={study.extend} has no run to start from for {', '.join(missing)} (no latest.pt): extend= takes "
+            "the folder of a study of the same recipe, models and seeds"
+        )
+    return todo
+
+
+def _not_extended(origin: Path, folder: str, names: list[str]) -> list[str]:
+    """``copytree``'s ignore: :data:`NOT_EXTENDED` in the run folder itself only (``csv/scalars/eval/`` is a log
+    the extended run appends to)."""
+    return [n for n in names if n in NOT_EXTENDED] if Path(folder) == origin else []
+
+
+def start_extensions(sources: dict[Path, Path]) -> None:
+    """Copy each origin run into its new folder, without :data:`NOT_EXTENDED` (a run copied before is replaced:
+    it had no ``latest.pt``); say where a copy has no replay buffer dump to continue with."""
+    for run, origin in sources.items():
+        if run.exists():
+            shutil.rmtree(run)
+        shutil.copytree(origin, run, ignore=functools.partial(_not_extended, origin))
+        dumps = sorted(p.name for p in run.glob("replay_buffer-*"))
+        kept = (
+            f"with its replay buffer dump {dumps[-1]}"
+            if dumps
+            else "without a replay buffer dump: it refills its buffer"
+        )
+        print(f"{run}: starts from {origin} ({kept})")
 
 
 def command(study: Study, train_py: Path) -> list[str]:
@@ -218,7 +282,9 @@ def run_study(study: Study, *, train_py: Path, progress: bool = True) -> int:
     """Run the study's multirun (the joblib lanes) while a progress bar counts finished runs; then one status per
     run. Returns 0 when every run finished with all its test flights, else 1."""
     runs = study.run_dirs(recipe_model(study, train_py))
+    sources = extension_sources(study, runs)
     study.folder.mkdir(parents=True, exist_ok=True)
+    start_extensions(sources)
     log = study.folder / "study.log"
     env = dict(os.environ)
     if study.lanes > 1:  # one torch thread per lane: two lanes keep two cores busy without oversubscribing them
@@ -279,9 +345,14 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    try:
+        sources = extension_sources(study, study.run_dirs(model))
+    except FileNotFoundError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     if dry:
         print(shlex.join(command(study, train_py)))
-        print("\n".join(str(r) for r in study.run_dirs(model)))
+        print("\n".join(f"{r}" + (f" (from {sources[r]})" if r in sources else "") for r in study.run_dirs(model)))
         return 0
     return run_study(study, train_py=train_py)
 

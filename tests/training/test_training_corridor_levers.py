@@ -8,7 +8,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.postprocs import MultiStep
 
 from torchrl_vaenav import keys
-from torchrl_vaenav.checkpoint import save_vae
+from torchrl_vaenav.checkpoint import CheckpointError, save_vae
 from torchrl_vaenav.config import EnvConfig, layout_mix, validate
 from torchrl_vaenav.models import ConvVAE, model_spec
 from torchrl_vaenav.sim import CorridorSim
@@ -364,3 +364,21 @@ def test_set_layout_mix_flies_the_train_corridor_from_the_next_reset():
             sim.set_layout_mix(0.7, 0.7)
     finally:
         sim.close()
+
+
+def test_a_resume_may_extend_the_budget_but_not_change_what_is_learnt(tmp_path):
+    cfg = smoke(tmp_path, "single", **{"collector.total_frames": 200, "replay_buffer.keep_last_dump": True})
+    first = Trainer(cfg)
+    try:
+        first.run()
+    finally:
+        first.close()
+    changed = smoke(tmp_path, "single", **{"collector.total_frames": 300, "resume": True, "env.start_spread": 0.5})
+    with pytest.raises(CheckpointError, match="another configuration \\(env.start_spread: 0.0 -> 0.5\\)"):
+        Trainer(changed)
+    extended = Trainer(smoke(tmp_path, "single", **{"collector.total_frames": 300, "resume": True}))
+    try:  # a larger budget, with the buffer of the finished run's kept dump
+        assert extended.counters.frames == 200 and extended.buffer_restored
+        assert extended.run().counters.frames == 300
+    finally:
+        extended.close()

@@ -18,6 +18,7 @@ import torch
 
 from torchrl_vaenav.agent_io import CHECKPOINT_KIND
 from torchrl_vaenav.checkpoint import CheckpointError, link_atomic, load_checkpoint, save_checkpoint
+from torchrl_vaenav.config import resume_changes
 from torchrl_vaenav.training import buffer as rb
 from torchrl_vaenav.training.bookkeeping import History, counters_from, load_fields, timing_from
 from torchrl_vaenav.training.buffer import DUMP_PREFIX
@@ -98,6 +99,14 @@ def load_trainer_state(trainer, data: dict) -> None:
     path = trainer.out / "latest.pt"
     if data.get("model") != trainer.cfg.model.name:
         raise CheckpointError(f"{path} holds a {data.get('model')!r} agent, not {trainer.cfg.model.name!r}")
+    changed = resume_changes(data["config"], trainer.cfg) if isinstance(data.get("config"), dict) else []
+    if changed:
+        raise CheckpointError(
+            f"{path} was trained with another configuration ({'; '.join(changed)}): resume=true continues a run as "
+            "it was configured; only collector.total_frames, the eval and plan sections, replay_buffer.checkpoint "
+            "and keep_last_dump, vae.init and the keys that change no learning may differ. Pass the run's values, "
+            "or choose another output_dir"
+        )
     data = migrate(data, seed=trainer.cfg.seed)
     try:
         trainer.loss.load_state_dict(data["loss"])
