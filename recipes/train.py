@@ -182,9 +182,15 @@ def main(cfg: DictConfig) -> None:
     if result.interrupted:  # the study driver takes a result.json as "this run is finished": none here
         return
     # written last and atomically
-    write_json_atomic(  # counters.best_eval: null while no evaluation scored
+    # counters.best_eval: best.pt's score, null while no evaluation scored; best_eval: the evaluation that chose it
+    write_json_atomic(
         Path(config.output_dir) / "result.json",
-        {"counters": counters_record(c), "timing": vars(t), "last_eval": result.last_eval},
+        {
+            "counters": counters_record(c),
+            "timing": vars(t),
+            "last_eval": result.last_eval,
+            "best_eval": result.best_eval,
+        },
         default=str,
     )
 

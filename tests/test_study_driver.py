@@ -149,6 +149,28 @@ def test_the_summary_pools_each_named_test_set_and_lists_the_other_corridors(tmp
     assert "distance 19.5 m" in lines[1] and "(6 flights of best.pt, 2 corridors pooled)" in lines[1]
 
 
+def test_the_summary_ends_with_the_validation_figures_that_chose_best_pt(tmp_path):
+    plan = {"checkpoint": "best", "corridors": ["train"]}
+    ev = {"layouts": ["random-3001..3020"], "select": "finish"}
+    (tmp_path / "config.json").write_text(json.dumps({"plan": plan, "eval": ev}))
+    (tmp_path / "eval_best").mkdir()
+    (tmp_path / "eval_best" / "train.records.json").write_text(records_to_json({"p": _flights([9, 3])}))
+    best = {
+        "success_rate": 0.25,
+        "average_avoidance_rate": 0.5,
+        "average_distance_m": 20.0,
+        "flights": 40,
+        "frames": 35000,
+    }
+    (tmp_path / "result.json").write_text(json.dumps({"counters": {}, "best_eval": best}))
+    lines = summary_lines(tmp_path)
+    assert len(lines) == 2 and lines[1].split()[:3] == ["validation", "finish", "25.0%"], lines
+    assert "Eq. 2  50.0%  distance 20.0 m" in lines[1]
+    assert "(40 flights on random-3001..3020 at frame 35000: best.pt, chosen by eval.select=finish)" in lines[1]
+    (tmp_path / "result.json").write_text(json.dumps({"counters": {}, "best_eval": None}))  # none scored
+    assert len(summary_lines(tmp_path)) == 1
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(1200)
 def test_a_study_goes_on_past_a_failed_run_names_it_and_resumes(tmp_path):

@@ -11,7 +11,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
-from torchrl_vaenav.config import TrainConfig, error_line, validate
+from torchrl_vaenav.config import TrainConfig, error_line, selection_score, validate
 from torchrl_vaenav.plan_config import corridor_of, parse_bar
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -139,6 +139,7 @@ BAD = [  # (field, value, message)
     ("eval.final_flights", -1, f"eval.final_flights {INTEGER} >= 0"),
     ("eval.final_workers", 0, f"eval.final_workers {INTEGER} > 0"),
     ("eval.video", "yes", r"eval\.video must be true or false, got 'yes'"),
+    ("eval.select", "best", r"eval\.select must be one of \['eq2', 'finish'\] \(how best\.pt is chosen .*got 'best'"),
     ("seed", -1, f"seed {SEED}, got -1"),
     ("seed", 0.5, f"seed {SEED}, got 0.5"),
     ("output_dir", "", r"output_dir must be a non-empty string, got ''"),
@@ -346,3 +347,21 @@ def test_train_and_shuffled_shares_sum_to_at_most_one():
         validate(cfg)
     cfg.env.shuffled_share = 0.4
     validate(cfg)
+
+
+def test_eval_select_ranks_by_eq2_or_by_the_finish_share():
+    # the pilot that stops at one obstacle (Eq. 2 high, no finish) against one that finishes a tenth of its flights
+    stops = {"success_rate": 0.0, "average_avoidance_rate": 0.9, "average_distance_m": 30.0}
+    finishes = {"success_rate": 0.1, "average_avoidance_rate": 0.6, "average_distance_m": 25.0}
+    assert selection_score(stops, "eq2") > selection_score(finishes, "eq2")
+    assert selection_score(finishes, "finish") > selection_score(stops, "finish")
+    # under finish, Eq. 2 breaks a tie of finish shares, then the distance
+    tied = {**finishes, "average_avoidance_rate": 0.61}
+    assert selection_score(tied, "finish") > selection_score(finishes, "finish")
+    longer = {**finishes, "average_distance_m": 26.0}
+    assert selection_score(longer, "finish") > selection_score(finishes, "finish")
+    # one flight more of forty that finishes outweighs any Eq. 2 and distance
+    best_rest = {"success_rate": 0.1, "average_avoidance_rate": 1.0, "average_distance_m": 36.0}
+    assert selection_score({**finishes, "success_rate": 0.1 + 1 / 40}, "finish") > selection_score(best_rest, "finish")
+    with pytest.raises(ValueError, match="eval.select must be one of"):
+        selection_score(stops, "best")

@@ -180,6 +180,9 @@ class EvalConfig:
     # (random-<N>, shuffled-<N>, an order such as 7-5-8) or a range (random-3001..3020: twenty corridors); null: the
     # training layout. Never the rearranged corridor nor one of plan.corridors (test corridors; train excepted)
     layouts: list[str] | None = None
+    # how best.pt is chosen from the periodic evaluations (SELECT_RULES): eq2, Eq. 2 (1e-3 x the distance, m, breaks
+    # ties); finish, the finish share (then Eq. 2, then the distance). A resume keeps the rule its run was chosen by
+    select: str = "eq2"
     video: bool = False  # after the final evaluation: one test flight as <out>/eval/flight.gif, logged as a video
 
 
@@ -233,6 +236,26 @@ NOT_LEARNING = {
 # What a resumed run may change beside the keys of NOT_LEARNING: its budget (to extend it), the periodic evaluation
 # and the test plan (they change no training), whether the buffer is dumped and its last dump kept, and vae.init (a
 # resumed run's VAE comes from its checkpoint; the path differs between checkouts)
+SELECT_RULES = ("eq2", "finish")  # eval.select: see selection_score
+
+
+def selection_score(summary: dict, rule: str) -> float:
+    """The score by which ``eval.select``'s ``rule`` ranks a periodic evaluation's summary (best.pt: the highest).
+    ``eq2``: Eq. 2 + 1e-3 x the distance (m). ``finish``: the finish share + 1e-2 x Eq. 2 + 1e-5 x the distance, so a
+    higher finish share wins whatever the rest (the share moves in steps of at least 1/flights, Eq. 2 and the distance
+    add under 1e-2), Eq. 2 breaks ties, then the distance."""
+    eq2, distance = summary["average_avoidance_rate"], summary["average_distance_m"]
+    if rule == "eq2":
+        return eq2 + 1e-3 * distance
+    if rule == "finish":
+        return summary["success_rate"] + 1e-2 * eq2 + 1e-5 * distance
+    raise ValueError(f"eval.select must be one of {list(SELECT_RULES)}, got {rule!r}")
+
+
+# eval keys a resume may not change although RESUMABLE holds their section: best.pt's score is compared with the
+# checkpoint's best under the rule it was chosen by
+NOT_RESUMABLE = ("eval.select",)
+
 RESUMABLE = (
     "collector.total_frames",
     "eval",
@@ -246,12 +269,13 @@ RESUMABLE = (
 def resume_changes(saved: dict, cfg: TrainConfig) -> list[str]:
     """``"<key>: <saved> -> <now>"`` for each key whose value in a checkpoint's saved configuration (``saved``:
     :meth:`TrainConfig.to_dict` of the run) differs from ``cfg``'s and that a resume may not change (all but
-    :data:`NOT_LEARNING` and :data:`RESUMABLE`). A key the saved configuration lacks (a run of an older version)
-    counts with its default."""
+    :data:`NOT_LEARNING` and :data:`RESUMABLE`; :data:`NOT_RESUMABLE` counts). A key the saved configuration lacks (a
+    run of an older version) counts with its default."""
     now, before, defaults = _flat(cfg.to_dict()), _flat(saved), _flat(TrainConfig().to_dict())
     changes = []
     for key, value in now.items():
-        if not_learning(key) or any(key == k or key.startswith(k + ".") for k in RESUMABLE):
+        resumable = key not in NOT_RESUMABLE and any(key == k or key.startswith(k + ".") for k in RESUMABLE)
+        if not_learning(key) or resumable:
             continue
         old = before.get(key, defaults.get(key))
         if _plain(old) != _plain(value):
@@ -364,6 +388,11 @@ def validate(cfg: TrainConfig, *, check_files: bool = True) -> TrainConfig:
     _positive("eval.final_flights", cfg.eval.final_flights, integer=True, allow_zero=True)
     _positive("eval.final_workers", cfg.eval.final_workers, integer=True)
     check_eval_layouts(cfg.eval.layouts)
+    if cfg.eval.select not in SELECT_RULES:
+        raise ValueError(
+            f"eval.select must be one of {list(SELECT_RULES)} (how best.pt is chosen from the periodic evaluations), "
+            f"got {cfg.eval.select!r}"
+        )
     _flag("eval.video", cfg.eval.video)
     if cfg.eval.video and not cfg.eval.final_flights:
         raise ValueError("eval.video=true records a flight after the final evaluation; it needs eval.final_flights > 0")

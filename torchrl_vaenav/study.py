@@ -271,10 +271,30 @@ def summary_lines(run: Path) -> list[str]:
     rows = [(stem, s, "") for stem, s in summaries.items() if stem not in in_sets]
     for name, members in sets.items():
         rows.append((name, mean_over_corridors([summaries[m] for m in members]), f", {len(members)} corridors pooled"))
-    return [
+    lines = [
         f"  {name:<12} finish {100 * s['success_rate']:5.1f}%  Eq. 2 {100 * s['average_avoidance_rate']:5.1f}%  "
         f"distance {s['average_distance_m']:4.1f} m  ({s['flights']} flights of {plan.checkpoint}.pt{pooled})"
         for name, s, pooled in rows
+    ]
+    return lines + validation_lines(run)
+
+
+def validation_lines(run: Path) -> list[str]:
+    """The periodic evaluation that chose a finished run's best.pt (``result.json``'s ``best_eval``), the figures
+    a screen compares recipes on: ``[]`` for a run without one (no evaluation scored, no ``result.json``, or a run
+    of an older version)."""
+    import json
+
+    result = json.loads((run / "result.json").read_text()) if (run / "result.json").is_file() else {}
+    best, ev = result.get("best_eval"), json.loads((run / "config.json").read_text()).get("eval", {})
+    if not best:
+        return []
+    where = ", ".join(ev.get("layouts") or []) or "the training layout"
+    rule, frames = ev.get("select", "eq2"), best.get("frames", "?")
+    return [
+        f"  {'validation':<12} finish {100 * best['success_rate']:5.1f}%  Eq. 2 "
+        f"{100 * best['average_avoidance_rate']:5.1f}%  distance {best['average_distance_m']:4.1f} m  "
+        f"({best['flights']} flights on {where} at frame {frames}: best.pt, chosen by eval.select={rule})"
     ]
 
 

@@ -168,6 +168,9 @@ def test_a_plan_s_test_sets_are_reported_apart_each_pooled_with_the_split(tmp_pa
         "checkpoint: train, random-1001..1002, random-5001..5002 (2 flights each); set dev: random-1001..1002; set "
         "fresh: random-5001..5002; random-1001, random-1002 also chose recipes before issue 42 (a development set)."
     )
+    groups["val"][0].config["eval"]["select"] = "finish"  # best.pt chosen by the finish share: the line says so
+    chose = "    - split: best.pt chosen by the finish share (eval.select=finish) on random-3001..3020, 2 flights each"
+    assert rb.split_line(groups["val"], plans["val"]).startswith(chose)
     table = rb.side_by_side(groups, plans)
     assert "100 test flights per corridor (or as many as a plan's `plan.flights` gives)" in table[2]
     (row,) = [r for r in table if r.startswith("| fresh set: finish IQM |")]

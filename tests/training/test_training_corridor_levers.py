@@ -376,9 +376,15 @@ def test_a_resume_may_extend_the_budget_but_not_change_what_is_learnt(tmp_path):
     changed = smoke(tmp_path, "single", **{"collector.total_frames": 300, "resume": True, "env.start_spread": 0.5})
     with pytest.raises(CheckpointError, match="another configuration \\(env.start_spread: 0.0 -> 0.5\\)"):
         Trainer(changed)
+    # the rule best.pt was chosen by stays: a new rule's scores are not comparable with the checkpoint's best
+    changed = smoke(tmp_path, "single", **{"collector.total_frames": 300, "resume": True, "eval.select": "finish"})
+    with pytest.raises(CheckpointError, match="another configuration \\(eval.select: 'eq2' -> 'finish'\\)"):
+        Trainer(changed)
     extended = Trainer(smoke(tmp_path, "single", **{"collector.total_frames": 300, "resume": True}))
     try:  # a larger budget, with the buffer of the finished run's kept dump
         assert extended.counters.frames == 200 and extended.buffer_restored
+        # the evaluation that chose best.pt, found again in the history
+        assert extended.best_eval == first.best_eval and extended.best_eval["frames"] == first.best_eval["frames"]
         assert extended.run().counters.frames == 300
     finally:
         extended.close()

@@ -209,7 +209,8 @@ def split_line(runs: Sequence[StudyRun], plan: PlanConfig) -> str:
         layout = env.get("layout", "train")
         drawn = ", a new corridor per flight" if layout in DRAWN_LAYOUTS else ""
         where = ", ".join(ev.get("layouts") or []) or f"the training layout ({layout}{drawn})"
-        chose = f"best.pt chosen on {where}, {_each(ev.get('flights', '?'))} from seeds {ev.get('seed', '?')}"
+        rule = " by the finish share (eval.select=finish)" if ev.get("select") == "finish" else ""
+        chose = f"best.pt chosen{rule} on {where}, {_each(ev.get('flights', '?'))} from seeds {ev.get('seed', '?')}"
     else:
         chose = "latest.pt, the run's end (no checkpoint chosen)"
     tests = [f"{c} ({_each(plan.flights[c])})" if c in plan.flights else c for c in plan.corridors]

@@ -18,7 +18,7 @@ import torch
 
 from torchrl_vaenav.agent_io import CHECKPOINT_KIND
 from torchrl_vaenav.checkpoint import CheckpointError, link_atomic, load_checkpoint, save_checkpoint
-from torchrl_vaenav.config import resume_changes
+from torchrl_vaenav.config import resume_changes, selection_score
 from torchrl_vaenav.training import buffer as rb
 from torchrl_vaenav.training.bookkeeping import History, counters_from, load_fields, timing_from
 from torchrl_vaenav.training.buffer import DUMP_PREFIX
@@ -127,6 +127,13 @@ def load_trainer_state(trainer, data: dict) -> None:
         trainer.vae_rng.set_state(data["rng"]["vae"])
     trainer.env.base_env.set_rng_state(data["rng"]["env"])
     trainer.last_eval = trainer.history.eval[-1] if trainer.history.eval else None
+    trainer.best_eval = best_of(trainer.history.eval, trainer.cfg.eval.select)
+
+
+def best_of(evaluations: list[dict], rule: str) -> dict | None:
+    """The periodic evaluation that chose best.pt: the first with the highest :func:`selection_score` (the trainer
+    writes best.pt only on a higher score); ``None`` without one."""
+    return max(evaluations, key=lambda s: selection_score(s, rule)) if evaluations else None
 
 
 def resume(trainer) -> None:

@@ -23,7 +23,7 @@ from torchrl.objectives import SoftUpdate, TD3Loss
 
 from torchrl_vaenav.agent_io import CHECKPOINT_KIND
 from torchrl_vaenav.checkpoint import load_vae, write_json_atomic
-from torchrl_vaenav.config import TrainConfig, corridor_of, layout_mix, resolve_device, validate
+from torchrl_vaenav.config import TrainConfig, corridor_of, layout_mix, resolve_device, selection_score, validate
 from torchrl_vaenav.envs.factory import make_base_env, make_env, make_state_transforms
 from torchrl_vaenav.evaluation import fly_policy, summarise
 from torchrl_vaenav.evaluation.metrics import mean_over_corridors
@@ -287,7 +287,7 @@ class Trainer:
         self.last_eval = summary
         self.history.eval.append(summary)
         log_eval(self.logger, summary, self.counters.frames)
-        score = summary["average_avoidance_rate"] + 1e-3 * summary["average_distance_m"]
+        score = selection_score(summary, self.cfg.eval.select)
         if score > self.counters.best_eval:
             self.counters.best_eval = score
             self.best_eval = summary
