@@ -360,8 +360,10 @@ def test_eval_select_ranks_by_eq2_or_by_the_finish_share():
     assert selection_score(tied, "finish") > selection_score(finishes, "finish")
     longer = {**finishes, "average_distance_m": 26.0}
     assert selection_score(longer, "finish") > selection_score(finishes, "finish")
-    # one flight more of forty that finishes outweighs any Eq. 2 and distance
+    # one flight more that finishes, of 40, 100 or 1,000, outweighs any Eq. 2 and distance
     best_rest = {"success_rate": 0.1, "average_avoidance_rate": 1.0, "average_distance_m": 36.0}
-    assert selection_score({**finishes, "success_rate": 0.1 + 1 / 40}, "finish") > selection_score(best_rest, "finish")
+    for flights in (40, 100, 1000):
+        one_more = {**finishes, "success_rate": 0.1 + 1 / flights}
+        assert selection_score(one_more, "finish") > selection_score(best_rest, "finish")
     with pytest.raises(ValueError, match="eval.select must be one of"):
         selection_score(stops, "best")

@@ -233,22 +233,19 @@ NOT_LEARNING = {
 }
 
 
-# What a resumed run may change beside the keys of NOT_LEARNING: its budget (to extend it), the periodic evaluation
-# and the test plan (they change no training), whether the buffer is dumped and its last dump kept, and vae.init (a
-# resumed run's VAE comes from its checkpoint; the path differs between checkouts)
 SELECT_RULES = ("eq2", "finish")  # eval.select: see selection_score
 
 
 def selection_score(summary: dict, rule: str) -> float:
     """The score by which ``eval.select``'s ``rule`` ranks a periodic evaluation's summary (best.pt: the highest).
-    ``eq2``: Eq. 2 + 1e-3 x the distance (m). ``finish``: the finish share + 1e-2 x Eq. 2 + 1e-5 x the distance, so a
-    higher finish share wins whatever the rest (the share moves in steps of at least 1/flights, Eq. 2 and the distance
-    add under 1e-2), Eq. 2 breaks ties, then the distance."""
+    ``eq2``: Eq. 2 + 1e-3 x the distance (m). ``finish``: the finish share + 1e-4 x Eq. 2 + 1e-7 x the distance, so a
+    higher finish share wins whatever the rest (the share moves in steps of 1/flights, Eq. 2 and the distance add
+    under 1.1e-4: up to 9,000 flights per evaluation), Eq. 2 breaks ties, then the distance."""
     eq2, distance = summary["average_avoidance_rate"], summary["average_distance_m"]
     if rule == "eq2":
         return eq2 + 1e-3 * distance
     if rule == "finish":
-        return summary["success_rate"] + 1e-2 * eq2 + 1e-5 * distance
+        return summary["success_rate"] + 1e-4 * eq2 + 1e-7 * distance
     raise ValueError(f"eval.select must be one of {list(SELECT_RULES)}, got {rule!r}")
 
 
@@ -256,6 +253,9 @@ def selection_score(summary: dict, rule: str) -> float:
 # checkpoint's best under the rule it was chosen by
 NOT_RESUMABLE = ("eval.select",)
 
+# What a resumed run may change beside the keys of NOT_LEARNING: its budget (to extend it), the periodic evaluation
+# and the test plan (they change no training), whether the buffer is dumped and its last dump kept, and vae.init (a
+# resumed run's VAE comes from its checkpoint; the path differs between checkouts)
 RESUMABLE = (
     "collector.total_frames",
     "eval",
