@@ -123,6 +123,7 @@ def test_report_recipe_end_to_end(tmp_path):
     fake_run(runs, "stm__1", "stm", [9, 2, 2, 0])
     fake_run(runs, "single__0", "single", [1, 1, 0, 0])
     fake_run(runs, "mobilenet__0", "mobilenet", [1, 0, 0, 0], updates=150, batch=32)
+    fake_run(runs, "mobilenet__1", "mobilenet", [1, 0, 0, 0], updates=140, batch=32)  # resumed: fewer updates
     (runs / "reference" / "eval").mkdir(parents=True)
     (runs / "reference" / "eval" / "train.records.json").write_text(records_to_json({"ref": records([9] * 4)}))
     study, out, img = tmp_path / "study", tmp_path / "results.md", tmp_path / "img"
@@ -134,9 +135,9 @@ def test_report_recipe_end_to_end(tmp_path):
     assert "| reference | - | 36.0 | 36.0 [36.0, 36.0] (1 seed; CI over flights) |" in text
     assert "| stm | 2 | 22.0, 13.0 |" in text and "| 22.6 m / 86.4% |" in text
     assert "missed by" in text and "the paper's order stm > single > mobilenet holds" in text
-    # mobilenet's smaller budget is named beside the order, and in the budget table
-    assert "Budgets differ (stm: 800 TD3 updates at batch 128; mobilenet: 150 TD3 updates at batch 32)" in text
-    assert "| mobilenet | 1 | 1000 | 150 x 32 | 100 | 1.0 |" in text and "| stm | 2 | 1000 | 800 x 128 |" in text
+    # mobilenet's smaller budget is named beside the order, every run's, and in the budget table
+    assert "Budgets differ (stm: 800 TD3 updates at batch 128; mobilenet: 140, 150 TD3 updates at batch 32)" in text
+    assert "| mobilenet | 2 | 1000 | 140, 150 x 32 | 100 | 1.0 |" in text and "| stm | 2 | 1000 | 800 x 128 |" in text
     assert text.rstrip().endswith("Hand-written.")
     assert (img / "results_curves.png").is_file()
     # the flight-end figures: copied with the run, and drawn for the one group whose records keep end positions

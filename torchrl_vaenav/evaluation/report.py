@@ -100,7 +100,7 @@ def paper_bars(groups) -> list[str]:
     if equal and stm:
         lines.append(
             f"- MobileNetV2 at the default stm run's compute ({MOBILENET_EQUAL_TIME}, "
-            f"{budget_label(groups[MOBILENET_EQUAL_TIME][0])}): {rb.figures_text(equal)} on the train corridor "
+            f"{budget_label(groups[MOBILENET_EQUAL_TIME])}): {rb.figures_text(equal)} on the train corridor "
             f"against stm's {rb.figures_text(stm)}, {equal['eq2'].seeds} seed(s)."
         )
     missing = [g for g in ("stm", "continuous", "single", "mobilenet") if g not in groups]
@@ -138,9 +138,9 @@ def _budget_caveat(groups, ranked: list[str]) -> str:
     other = [g for g in ranked[1:] if samples[g] != samples[first]]
     if not other:
         return ""
-    parts = [f"{g}: {budget_label(groups[g][0])}" for g in other]
+    parts = [f"{g}: {budget_label(groups[g])}" for g in other]
     return (
-        f" Budgets differ ({first}: {budget_label(groups[first][0])}; {'; '.join(parts)}), "
+        f" Budgets differ ({first}: {budget_label(groups[first])}; {'; '.join(parts)}), "
         "so that part of the order compares budgets as much as models (see Budgets)."
     )
 

@@ -355,15 +355,16 @@ def minutes_label(minutes: float | None) -> str:
     return "not recorded" if minutes is None else f"{minutes:.1f}"
 
 
-def budget_label(run: StudyRun) -> str:
-    """``"37200 TD3 updates at batch 128"`` (``?`` where the run's record lacks a figure)."""
-    b = budget(run)
-    return f"{b['td3_updates'] if b['td3_updates'] is not None else '?'} TD3 updates at batch {b['batch_size'] or '?'}"
-
-
 def _distinct(budgets: Sequence[dict], key: str) -> str:
     """The distinct values of ``key`` over runs, ``"37200"`` or ``"150, 300"`` (``?`` when none is recorded)."""
     return ", ".join(str(v) for v in sorted({b[key] for b in budgets if b[key] is not None})) or "?"
+
+
+def budget_label(runs: Sequence[StudyRun]) -> str:
+    """``"37200 TD3 updates at batch 128"`` over a group's runs, every distinct figure named (``"7084, 7200 TD3
+    updates at batch 32"`` where a resumed run made fewer updates; ``?`` where no record has a figure)."""
+    budgets = [budget(run) for run in runs]
+    return f"{_distinct(budgets, 'td3_updates')} TD3 updates at batch {_distinct(budgets, 'batch_size')}"
 
 
 def budget_table(groups: dict[str, list[StudyRun]], family: str = "train") -> list[str]:
