@@ -15,6 +15,7 @@ from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json, r
 from torchrl_vaenav.study import (
     Study,
     command,
+    composed_recipe,
     extension_sources,
     parse,
     run_status,
@@ -77,6 +78,15 @@ def test_parse_the_drivers_words_and_pass_the_rest_to_every_run(tmp_path):
 def test_bad_words_are_refused_with_what_is_accepted(argv, match):
     with pytest.raises(ValueError, match=match):
         parse(argv)
+
+
+def test_a_recipe_composes_with_its_overrides_or_says_hydras_reason():
+    train_py = ROOT / "recipes" / "train.py"
+    cfg = composed_recipe("allnearmir_val", ["model=single", "eval.flights=5"], train_py, resolve=True)
+    assert cfg["model"]["name"] == "single" and cfg["eval"]["flights"] == 5
+    assert cfg["vae"]["init"] == str(ROOT / "recipes" / "vae" / "bothnear4.pt")  # ${vaenav_vae:...} resolved
+    with pytest.raises(ValueError, match=r"recipe=allnearmir_val does not compose: .*eval\.nosuch"):
+        composed_recipe("allnearmir_val", ["eval.nosuch=1"], train_py)
 
 
 def test_help_documents_the_driver():

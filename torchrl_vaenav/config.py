@@ -230,6 +230,7 @@ NOT_LEARNING = {
     "optim.compile": False,  # the same losses compiled (CompiledTD3Loss): same arithmetic
     "collector.num_workers": False,  # how collection is spread over processes
     "collector.encode": False,  # where the VAE encodes (main process or worker)
+    "replay_buffer.keep_last_dump": False,  # whether the buffer's last dump is kept after the run's end
 }
 
 

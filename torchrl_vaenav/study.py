@@ -34,6 +34,7 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -212,8 +213,9 @@ def command(study: Study, train_py: Path) -> list[str]:
     return words + list(study.overrides)
 
 
-def recipe_model(study: Study, train_py: Path) -> str:
-    """The model the recipe (with the study's overrides) trains: its composed ``model.name``.
+def composed_recipe(recipe: str, overrides: Sequence[str], train_py: Path, *, resolve: bool = False) -> dict:
+    """The job config ``recipes/train.py`` composes for ``recipe=<recipe>`` and ``overrides`` (its ``--cfg job``,
+    interpolations resolved with ``resolve``), as plain data.
 
     Raises:
         ValueError: the recipe or an override does not compose (Hydra's message).
@@ -221,15 +223,24 @@ def recipe_model(study: Study, train_py: Path) -> str:
     import yaml
 
     out = subprocess.run(
-        [sys.executable, str(train_py), f"recipe={study.recipe}", *study.overrides, "--cfg", "job"],
+        [sys.executable, str(train_py), f"recipe={recipe}", *overrides, "--cfg", "job", *(["--resolve"] * resolve)],
         capture_output=True,
         text=True,
     )
     if out.returncode:
         skip = ("pybullet build time", "provider=", "HYDRA_FULL_ERROR", "Available options", "Config search path")
         lines = [line.strip() for line in out.stderr.splitlines() if line.strip() and not line.strip().startswith(skip)]
-        raise ValueError(f"recipe={study.recipe} does not compose: {'; '.join(lines[:4])}")
-    return yaml.safe_load(out.stdout)["model"]["name"]
+        raise ValueError(f"recipe={recipe} does not compose: {'; '.join(lines[:4])}")
+    return yaml.safe_load(out.stdout)
+
+
+def recipe_model(study: Study, train_py: Path) -> str:
+    """The model the recipe (with the study's overrides) trains: its composed ``model.name``.
+
+    Raises:
+        ValueError: the recipe or an override does not compose (Hydra's message).
+    """
+    return composed_recipe(study.recipe, study.overrides, train_py)["model"]["name"]
 
 
 def run_status(run: Path) -> str | None:

@@ -91,7 +91,10 @@ def test_a_run_is_held_to_the_bars_its_config_records(tmp_path):
     # the bar every seed must meet is judged by the least of the plan's seeds (50%), not by their IQM
     assert "(each seed: finish 75.0%, 50.0%, bar 60.0%: missed by 10.0 points)" in line
     assert line.endswith("Bars met: 1 of 4.") and every.startswith("    - over all 3 seeds: train corridor finish")
-    assert rb.side_by_side(groups, plans)[4] == "- mine: a lever."
+    assert rb.side_by_side(groups, plans)[4] == (
+        "- mine (runs `mine`): a lever; what its runs set beyond the recipe is unknown (recipe mine is not in "
+        "recipes/config/recipe/)."
+    )
 
 
 def test_a_legacy_run_is_held_to_its_curated_recipes_bars_and_a_retired_one_to_none(tmp_path):
@@ -182,3 +185,54 @@ def test_a_plan_s_test_sets_are_reported_apart_each_pooled_with_the_split(tmp_pa
     page = report._family_sections(groups)
     assert "### Test set fresh: random-5001..5002 (pooled; beyond the paper): best.pt" in page
     assert "### Test set dev: random-1001..1002 (pooled; beyond the paper): best.pt" in page
+
+
+def test_option_diff_names_what_a_run_set_beyond_its_recipe():
+    recipe = {
+        "eval": {"flights": 2, "select": "eq2"},
+        "vae": {"init": "/a/checkout/recipes/vae/bothnear4.pt"},
+        "logger": {"mode": "offline"},
+        "replay_buffer": {"keep_last_dump": False, "batch_size": 128},
+    }
+    run = {
+        "eval": {"flights": 5, "select": "eq2"},
+        "vae": {"init": "/another/clone/recipes/vae/bothnear4.pt"},  # the recipe's VAE in another checkout
+        "logger": {"mode": "disabled"},  # names, logs: not what the run learns
+        "replay_buffer": {"keep_last_dump": True, "batch_size": 128},  # keeps a file: not what the run learns
+        "optim": {"mirror": 0.5},  # a key the recipe lacks
+    }
+    assert rb.option_diff(run, recipe) == [("eval.flights", 5), ("optim.mirror", 0.5)]
+    run["vae"]["init"] = "/another/clone/recipes/vae/near4.pt"
+    assert ("vae.init", "/another/clone/recipes/vae/near4.pt") in rb.option_diff(run, recipe)
+    run["vae"]["init"] = "/elsewhere/vae/bothnear4.pt"  # the same name outside a checkout's recipes/vae: another file
+    assert ("vae.init", "/elsewhere/vae/bothnear4.pt") in rb.option_diff(run, recipe)
+
+
+def test_the_bars_name_a_run_s_command_line_overrides_against_its_composed_recipe(tmp_path):
+    """Two groups of one recipe differ by what their study's command line set; the report says what, from each run's
+    config.json against the recipe as this checkout composes it (one Hydra composition of recipes/train.py)."""
+    composed = rb._composed("paper", "stm")
+    assert isinstance(composed, dict), composed
+    plan = rb.recipe_plan("paper")
+    for group, seeds in (("stm_paper", {0: {}, 1: {}}), ("stm_paper_sel", {0: {"select": "finish"}, 1: {}})):
+        for seed, eval_changes in seeds.items():
+            run = fake_run(tmp_path / "runs", f"{group}__{seed}", "stm", [9, 9, 9, 0])
+            config = {k: dict(v) for k, v in composed.items() if isinstance(v, dict)}
+            config["eval"] |= eval_changes
+            config["seed"] = seed
+            config["plan"] = dict(vars(plan))
+            (run / "config.json").write_text(json.dumps(config))
+            collect_run(run, tmp_path / "study" / run.name)
+    groups = groups_of(load_study(tmp_path / "study"))
+    plans = rb.group_plans(groups)
+    assert rb.overrides_text(groups["stm_paper"], plans["stm_paper"]) == ""
+    assert rb.overrides_text(groups["stm_paper_sel"], plans["stm_paper_sel"]) == (
+        '; beyond the recipe: seed 0: `eval.select="finish"`; seed 1: nothing'
+    )
+    line = rb.recipe_lines("stm_paper_sel", groups["stm_paper_sel"], plans["stm_paper_sel"])[0]
+    assert line.startswith('- paper (runs `stm_paper_sel`; beyond the recipe: seed 0: `eval.select="finish"`; seed 1')
+    plain = rb.recipe_lines("stm_paper", groups["stm_paper"], plans["stm_paper"])[0]
+    assert plain.startswith("- paper (runs `stm_paper`), latest.pt,")
+    notes = [n for n in rb.side_by_side(groups, plans) if n.startswith("- paper (runs")]
+    assert notes[0] == "- paper (runs `stm_paper`): none (the paper's method)."
+    assert notes[1].endswith('; beyond the recipe: seed 0: `eval.select="finish"`; seed 1: nothing.')

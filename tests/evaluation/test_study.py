@@ -341,4 +341,4 @@ def test_the_curated_recipes_side_by_side(tmp_path):
     assert "| train corridor: distance IQM | 22.6 m | 36.0 m | 30.0 m |" in section
     assert "| held-out random corridors: distance IQM | - | not flown | 24.0 m |" in section
     assert "| rearranged corridor: Eq. 2 IQM | about 70% | 100.0% [100.0, 100.0] | not flown |" in section
-    assert "- papernearmir: finish as a truncation; frozen VAE of the depth within 4 m; 3-step targets;" in section
+    assert "- papernearmir (runs `stm_papernearmir`): finish as a truncation; frozen VAE of the depth within" in section

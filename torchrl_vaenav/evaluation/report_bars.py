@@ -15,6 +15,7 @@ the mean distance (m); none alone.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict
@@ -247,7 +248,8 @@ def recipe_lines(group: str, runs: Sequence[StudyRun], plan: PlanConfig) -> list
             min(fig[m].values) >= v for m, v in each.items()
         )
         parts.append(f"{family_name(family, plan)} {figures_text(fig, due)}" + every_text(fig, each))
-    source = "" if group == plan.recipe else f" (runs `{group}`)"
+    beyond = overrides_text(runs, plan, unknown=False)
+    source = "" if group == plan.recipe and not beyond else f" (runs `{group}`{beyond})"
     seeds = ", ".join(str(r.seed) for r in held)
     few = "" if len(held) >= plan.seeds else f"; the bars ask for {plan.seeds}"
     head = f"- {plan.recipe}{source}, {CHECKPOINTS[plan.checkpoint]}, IQM over seeds {seeds}{few}: "
@@ -323,14 +325,17 @@ def side_by_side(groups: Mapping[str, Sequence[StudyRun]], plans: Mapping[str, P
                     agg = fig[metric]
                     cell = agg.iqm.format(100, unit="%") if metric != "distance" else f"{agg.iqm.point:.1f} m"
                 rows[f"{family_name(family)}: {LABELS[metric]} IQM"].append(cell)
-        notes.append(f"- {plan.recipe}: " + ("; ".join(plan.departures) or "none (the paper's method)") + ".")
+        departures = "; ".join(plan.departures) or "none (the paper's method)"
+        notes.append(f"- {plan.recipe} (runs `{group}`): {departures}{overrides_text(groups[group], plan)}.")
     counts = " (or as many as a plan's `plan.flights` gives)" if any(p.flights for p in plans.values()) else ""
     return [
         "## The recipes side by side",
         "",
         f"IQM over every seed of 100 test flights per corridor{counts} (95% bootstrap interval over seeds), with the "
         "checkpoint each recipe's plan names; finish = the share of flights that pass every obstacle. What each "
-        "recipe changes from the paper's method (TrainConfig's defaults), as its plan states it:",
+        "recipe changes from the paper's method (TrainConfig's defaults), as its plan states it, and what its runs set "
+        "beyond the recipe (each run's config.json against the recipe as this checkout composes it, with the run's "
+        "model):",
         "",
         *notes,
         "",
@@ -360,6 +365,65 @@ def config_departures(config: Mapping) -> list[tuple[str, object, str]]:
                 default = json.dumps(defaults[section][key])
                 out.append((name, value, DEPARTURES.get(name, f"changed from TrainConfig's default, {default}")))
     return out
+
+
+def _same_option(name: str, value: object, recipe: object) -> bool:
+    """Whether a run's ``value`` of option ``name`` is the recipe's; a recipe's frozen VAE (``recipes/vae/<x>.pt``)
+    is the same file in another checkout."""
+    if value == recipe:
+        return True
+    if name == "vae.init" and isinstance(value, str) and isinstance(recipe, str):
+        ours, theirs = Path(value), Path(recipe)
+        return ours.parent.parts[-2:] == theirs.parent.parts[-2:] == ("recipes", "vae") and ours.name == theirs.name
+    return False
+
+
+def option_diff(config: Mapping, recipe: Mapping) -> list[tuple[str, object]]:
+    """``(key, value)`` for each option of a run's ``config`` that differs from ``recipe`` (both TrainConfig's sections
+    as plain data), :data:`~torchrl_vaenav.config.NOT_LEARNING` left out."""
+    out = []
+    for section, values in config.items():
+        if not_learning(section) or not isinstance(values, dict):
+            continue
+        theirs = recipe.get(section, {})
+        for key, value in values.items():
+            name = f"{section}.{key}"
+            if not not_learning(name) and (key not in theirs or not _same_option(name, value, theirs[key])):
+                out.append((name, value))
+    return out
+
+
+@functools.cache
+def _composed(recipe: str, model: str) -> dict | str:
+    """``recipes/config/recipe/<recipe>.yaml`` with ``model=<model>`` as this checkout composes it, or why not."""
+    if not (recipe_folder() / f"{recipe}.yaml").is_file():
+        return f"recipe {recipe} is not in recipes/config/recipe/"
+    from torchrl_vaenav.__main__ import recipe_path
+    from torchrl_vaenav.study import composed_recipe
+
+    try:
+        return composed_recipe(recipe, [f"model={model}"], recipe_path("train"), resolve=True)
+    except (ValueError, FileNotFoundError) as err:
+        return str(err)
+
+
+def overrides_text(runs: Sequence[StudyRun], plan: PlanConfig, *, unknown: bool = True) -> str:
+    """What ``runs`` set beyond their recipe (their command-line overrides, read as the difference between each
+    run's ``config.json`` and the recipe composed today with the run's model): ``""`` for none, else
+    ``"; beyond the recipe: `eval.flights=5`, ..."`` (per seed where the seeds differ); where the recipe does not
+    compose here, why (``""`` without ``unknown``)."""
+    if any("plan" not in run.config for run in runs):
+        return ""  # runs made before plans: held to the curated recipe they were (LEGACY_RECIPES)
+    diffs = {}
+    for run in by_seed(runs):
+        recipe = _composed(plan.recipe, run.model)
+        if isinstance(recipe, str):
+            return f"; what its runs set beyond the recipe is unknown ({recipe})" if unknown else ""
+        diffs[run.seed] = ", ".join(f"`{k}={json.dumps(v)}`" for k, v in option_diff(run.config, recipe))
+    if len(set(diffs.values())) == 1:
+        only = next(iter(diffs.values()))
+        return f"; beyond the recipe: {only}" if only else ""
+    return "; beyond the recipe: " + "; ".join(f"seed {seed}: {d or 'nothing'}" for seed, d in diffs.items())
 
 
 def history_table(groups: Mapping[str, Sequence[StudyRun]], plans: Mapping[str, PlanConfig]) -> list[str]:
