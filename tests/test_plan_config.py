@@ -116,7 +116,8 @@ def to_config(*overrides) -> TrainConfig:
 def test_allnearmir_val_declares_the_protocol_of_issue_42():
     cfg = to_config("recipe=allnearmir_val")
     base = to_config("recipe=allnearmir")
-    assert cfg.eval.layouts == ["random-3001..3020"] and cfg.eval.flights == 2 and cfg.plan.checkpoint == "best"
+    assert cfg.eval.layouts == ["random-3001..3020"] and cfg.eval.flights == 5 and cfg.eval.select == "finish"
+    assert cfg.plan.checkpoint == "best"
     validation = expand_corridors(cfg.eval.layouts)
     assert validation == [f"random-{n}" for n in range(3001, 3021)]
     flights = plan_flights(cfg.plan, cfg.eval.final_flights)

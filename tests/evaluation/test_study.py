@@ -280,7 +280,10 @@ def test_a_selection_recipe_is_held_to_its_bars_with_best_pt(tmp_path):
             (run / "eval_best" / f"{stem}.records.json").write_text(flights)
     out = tmp_path / "results.md"
     run_report("--collect", runs, "--study", tmp_path / "study", "--out", out, "--img", tmp_path / "img", "-d0")
-    (line,) = [line for line in out.read_text().splitlines() if line.startswith("- papernearmir (runs")]
+    # the bars' line (the side-by-side notes start "- papernearmir (runs `stm_papernearmir`): ")
+    (line,) = [
+        line for line in out.read_text().splitlines() if line.startswith("- papernearmir (runs `stm_papernearmir`),")
+    ]
     assert line.startswith("- papernearmir (runs `stm_papernearmir`), best.pt, IQM over seeds 0, 1, 2: ")
     assert "train corridor finish 100.0% (bar 80.0%: met), Eq. 2 100.0% (bar 86.4%: met), distance 36.0 m" in line
     assert "rearranged corridor finish 100.0%, Eq. 2 100.0% (bar 70.0%: met)" in line
@@ -299,7 +302,7 @@ def test_the_study_page_adds_the_recipe_runs_bars(tmp_path):
     run_report("--collect", runs, "--study", study, "--out", out, "--img", img, "-d0", "--recipes", recipes)
     text = out.read_text()
     assert "## The whole-corridor recipes" in text and "## The recipes' bars" not in text
-    (line,) = [line for line in text.splitlines() if line.startswith("- frozen ")]
+    (line,) = [line for line in text.splitlines() if line.startswith("- frozen (runs `stm_paper`),")]
     assert line.startswith(
         "- frozen (runs `stm_paper`), latest.pt, IQM over seeds 0, 1, 2: train corridor finish 75.0%"
     )
@@ -308,7 +311,7 @@ def test_the_study_page_adds_the_recipe_runs_bars(tmp_path):
     page = tmp_path / "confirm.md"
     run_report("--study", recipes, "--out", page, "--img", img, "-d0", "--recipes", recipes)
     page_text = page.read_text()
-    assert "## The whole-corridor recipes" not in page_text and page_text.count("- frozen (runs") == 1
+    assert "## The whole-corridor recipes" not in page_text and page_text.count("- frozen (runs `stm_paper`),") == 1
     assert "## Retired recipes" not in page_text, "every recipe of this page is curated"
     wrong = subprocess.run(
         [sys.executable, "recipes/report.py", "--study", study, "--out", out, "--recipes", tmp_path / "nothing"],

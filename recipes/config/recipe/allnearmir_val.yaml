@@ -6,12 +6,15 @@
 # now); the set `fresh`, ten random corridors never flown before, 5001-5010 (30 flights each), flown once per
 # finished run. A recipe of its own, not an edit of allnearmir: the committed allnearmir runs (results/confirm) are
 # judged by allnearmir.yaml's plan, whose best.pt was chosen on the training layout; they keep it.
+# Five flights per validation corridor (100 per evaluation) and best.pt by the finish share since its 3-seed confirm
+# (docs/training.md): its first run, `stm_allnearmir_val__0`, flew two (40 flights, the default rule eq2).
 defaults:
   - allnearmir
   - _self_
 eval:
   layouts: [random-3001..3020]
-  flights: 2
+  flights: 5
+  select: finish
 plan:
   recipe: allnearmir_val
   corridors: [train, rearranged, random-1001..1003, random-5001..5010]
