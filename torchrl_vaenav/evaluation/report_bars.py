@@ -352,18 +352,15 @@ def config_departures(config: Mapping) -> list[tuple[str, object, str]]:
     ``TrainConfig`` lacks is named with :data:`UNKNOWN`."""
     defaults = asdict(TrainConfig())
     out = []
-    for section, values in config.items():
-        if not_learning(section) or not isinstance(values, dict):
+    for name, value in option_diff(config, defaults):
+        section, key = name.split(".", 1)
+        if name == "model.name":  # the model is a column of its own
             continue
-        for key, value in values.items():
-            name = f"{section}.{key}"
-            if not_learning(name) or name == "model.name":  # the model is a column of its own
-                continue
-            if key not in defaults.get(section, {}):
-                out.append((name, value, UNKNOWN))
-            elif defaults[section][key] != value:
-                default = json.dumps(defaults[section][key])
-                out.append((name, value, DEPARTURES.get(name, f"changed from TrainConfig's default, {default}")))
+        if key not in defaults.get(section, {}):
+            out.append((name, value, UNKNOWN))
+        else:
+            default = json.dumps(defaults[section][key])
+            out.append((name, value, DEPARTURES.get(name, f"changed from TrainConfig's default, {default}")))
     return out
 
 
