@@ -27,6 +27,21 @@ def run(script, *args):
         ("evaluate.py", ["--reference", "--layout", "random"], "error: --layout random needs --layout-seed"),
         ("evaluate.py", ["--reference", "--flights", "0"], "error: --flights must be at least 1, got 0"),
         ("evaluate.py", [], "error: give at least one checkpoint or --reference"),
+        (
+            "evaluate.py",
+            ["--reference", "--corridors", "random-5..3"],
+            "error: --corridors: the range 'random-5..3' runs",
+        ),
+        (
+            "evaluate.py",
+            ["--reference", "--corridors", "random"],
+            "error: --corridors: test corridor 'random' is drawn",
+        ),
+        (
+            "evaluate.py",
+            ["--reference", "--corridors", "train", "--layout", "train"],
+            "error: --corridors names the corridors itself: give it or --layout / --layout-seed, not both",
+        ),
         ("evaluate.py", ["{tmp}/nope.pt"], "error: checkpoint {tmp}/nope.pt does not exist"),
         ("export.py", ["{tmp}/nope.pt"], "error: checkpoint {tmp}/nope.pt does not exist"),
         ("export.py", ["{tmp}/nope.pt", "--check-frames", "-1"], "error: --check-frames must be a non-negative"),

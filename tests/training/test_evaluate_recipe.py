@@ -45,6 +45,27 @@ def test_evaluate_checkpoint_and_reference(tmp_path):
     assert any(not r.success for rs in records.values() for r in rs)
     assert (tmp_path / "eval" / "rearranged.ends.png").stat().st_size > 0 and ".ends.png" in out.stdout
 
+    # a set of corridors: each one written, then their mean per policy (each corridor once) and its spread
+    out = evaluate(
+        tmp_path / "single" / "latest.pt", "--corridors", "rearranged", "random-7..8", "--flights", "2",
+        "--out", tmp_path / "set",
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    shares = []
+    for stem in ("rearranged", "random-7", "random-8"):
+        with open(tmp_path / "set" / f"{stem}.csv", newline="") as f:
+            (row,) = list(csv.DictReader(f))
+        assert row["flights"] == "2"
+        shares.append(float(row["success_rate"]))
+    table = (tmp_path / "set" / "corridors.md").read_text()
+    assert table.startswith("### 3 corridors (rearranged, random-7, random-8), 2 flights each")
+    (line,) = [line for line in table.splitlines() if line.startswith("| single (single/latest.pt")]
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[1] == f"{100 * sum(shares) / 3:.1f}%"
+    assert cells[5] == f"{100 * min(shares):.0f}% / {100 * max(shares):.0f}%"
+    assert cells[6] == f"{sum(s == 0 for s in shares)} of 3"
+    assert "mean over 3 corridors: finish share" in out.stdout
+
     ckpt, gif = tmp_path / "single" / "latest.pt", tmp_path / "flight.gif"
     video = subprocess.run(
         [sys.executable, "recipes/fly_video.py", ckpt, "--max-steps", "6", "--out", gif],
