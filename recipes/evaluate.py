@@ -56,6 +56,8 @@ def _check(args) -> tuple:
                 corridor_of(stem)
         except ValueError as err:
             raise ValueError(f"--corridors: {err}") from None
+        if len(set(corridors)) != len(corridors):
+            raise ValueError(f"--corridors names a corridor twice: {' '.join(args.corridors)}")
         return corridors, [(path, load_agent(path)) for path in args.checkpoints]
     args.layout = "train" if args.layout is None else args.layout
     try:

@@ -42,6 +42,11 @@ def run(script, *args):
             ["--reference", "--corridors", "train", "--layout", "train"],
             "error: --corridors names the corridors itself: give it or --layout / --layout-seed, not both",
         ),
+        (
+            "evaluate.py",
+            ["--reference", "--corridors", "random-3..5", "random-4"],
+            "error: --corridors names a corridor twice: random-3..5 random-4",
+        ),
         ("evaluate.py", ["{tmp}/nope.pt"], "error: checkpoint {tmp}/nope.pt does not exist"),
         ("export.py", ["{tmp}/nope.pt"], "error: checkpoint {tmp}/nope.pt does not exist"),
         ("export.py", ["{tmp}/nope.pt", "--check-frames", "-1"], "error: --check-frames must be a non-negative"),
