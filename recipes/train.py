@@ -38,7 +38,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_vaenav.checkpoint import CheckpointError, write_json_atomic, write_text_atomic
 from torchrl_vaenav.config import NOT_LEARNING, TrainConfig, error_line, validate
-from torchrl_vaenav.evaluation.plan import fly_plan
+from torchrl_vaenav.evaluation.plan import fly_check, fly_plan
 from torchrl_vaenav.evaluation.tables import flight_summary_line
 from torchrl_vaenav.run_logs import counters_record
 from torchrl_vaenav.training import train
@@ -134,7 +134,7 @@ def fail(config: TrainConfig | None, message: str) -> None:
 
 
 def fly_finished(config: TrainConfig) -> None:
-    """A finished run (``result.json``) resumed: no training; fly the test flights its plan lacks."""
+    """A finished run (``result.json``) resumed: no training; fly the test and check flights its plan lacks."""
     out = Path(config.output_dir)
     print(f"{out}: finished already (result.json); flying the test flights it lacks")
     if config.eval.final_flights:
@@ -146,6 +146,7 @@ def fly_finished(config: TrainConfig) -> None:
             say=print,
             workers=config.eval.final_workers,
         )
+        fly_check(out, config.plan, progress=config.progress, say=print, workers=config.eval.final_workers)
 
 
 @hydra.main(config_path="config", config_name="train", version_base="1.3")

@@ -11,6 +11,7 @@ from hydra import compose, initialize_config_dir
 from torchrl_vaenav.config import NOT_LEARNING, TrainConfig, not_learning, validate
 from torchrl_vaenav.plan_config import (
     PlanConfig,
+    check_corridors,
     corridor_of,
     expand_corridors,
     parse_bar,
@@ -184,3 +185,34 @@ def test_corridor_layout_builds_the_corridor_a_name_stands_for():
     assert corridor_layout("rearranged").order == REARRANGED_ORDER and corridor_layout("7-5-8").order == (7, 5, 8)
     with pytest.raises(ValueError, match="is drawn anew at every flight"):
         corridor_layout("random")
+
+
+def test_check_corridors_stand_apart_from_the_tests_and_from_the_corridors_that_choose_best_pt():
+    """plan.check (validation-side, decides screens) never names a test corridor nor one of eval.layouts."""
+    ok = PlanConfig(corridors=["train", "random-5001..5010"], check=["random-3021..3070"], check_flights=2)
+    assert validate_plan(ok) is ok
+    validate(_config(["random-3001..3020"], ["train"]))  # a plan without check corridors: as before
+    cases = [
+        (
+            dict(check=["random-3021..3070", "random-5004"]),
+            "plan.check's random-5004 and plan.corridors' random-5001..5010 both name random-5004: a check corridor "
+            "decides screens, a test corridor decides nothing; drop it from one of them",
+        ),
+        (dict(check=["train"]), "plan.check's train and plan.corridors' train both name train"),
+        (dict(check=["random-1..3", "random-2"]), "plan.check names a corridor twice: ['random-1..3', 'random-2']"),
+        (dict(check=["random-3..1"]), "plan.check: the range 'random-3..1' runs backwards"),
+        (dict(check=["nowhere"]), "plan.check: unknown test corridor 'nowhere'"),
+        (dict(check="random-3021..3070"), "plan.check must be a list of corridors or ranges"),
+        (dict(check=["random-3021"], check_flights=0), "plan.check_flights"),
+        (dict(sets={"check": ["random-5001"]}), "plan.sets: 'check' is not a set name"),
+    ]
+    for change, message in cases:
+        with pytest.raises(ValueError) as info:
+            validate_plan(dataclasses.replace(ok, **change))
+        assert str(info.value).startswith(message), str(info.value)
+    cfg = _config(["random-3001..3021"], ["train"])
+    cfg.plan = dataclasses.replace(cfg.plan, check=["random-3021..3070"])
+    with pytest.raises(ValueError, match=r"^eval\.layouts' random-3001\.\.3021 and plan\.check's random-3021\.\.3070 "
+                       r"both name random-3021: the check corridors measure the chosen checkpoint apart"):  # fmt: skip
+        validate(cfg)
+    assert check_corridors(ok) == {f"random-{n}": 2 for n in range(3021, 3071)}

@@ -4,10 +4,12 @@ A corridor is named ``train``, ``rearranged``, by an order of obstacle ids (``7-
 ``random-<N>`` / ``shuffled-<N>`` (the corridor drawn from seed N; :func:`corridor_of`). A range
 ``random-3001..3020`` names the twenty corridors ``random-3001``, ..., ``random-3020``; :func:`expand_corridors`
 reads it wherever a list of corridors is configured (``eval.layouts``, ``plan.corridors``, ``plan.flights``'
-keys, ``plan.sets``).
+keys, ``plan.sets``, ``plan.check``).
 
 The split (issue 42): the periodic evaluation's corridors (``eval.layouts``) choose ``best.pt``; the plan's test
-corridors choose nothing. :func:`check_split` refuses a held-out corridor named on both sides.
+corridors choose nothing. The plan's check corridors (``plan.check``) are validation-side too: flown after the tests
+with the same checkpoint, they compare recipes (a screen's verdict), choose no checkpoint and hold no bar.
+:func:`check_split` refuses a held-out corridor named on two of these sides.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ TEST_SEED = 20_000  # the first test flight's seed: test flights never share a s
 EVAL_LAYOUTS = ("train", *DRAWN_LAYOUTS)  # eval.layouts besides fixed corridors (drawn ones: anew every flight)
 RANGE = re.compile(r"(random|shuffled)-(\d+)\.\.(\d+)")  # random-3001..3020
 SET_NAME = re.compile(r"[a-z][a-z0-9_]*")  # plan.sets' names: a bar's family ("fresh.finish >= 0.8")
-SET_RESERVED = ("train", "rearranged", "random", "shuffled", "best")  # corridor families and the best- prefix
+# corridor families, the best- prefix and the check corridors' name
+SET_RESERVED = ("train", "rearranged", "random", "shuffled", "best", "check")
 
 
 @dataclass
@@ -59,6 +62,12 @@ class PlanConfig:
     # ("every train.finish >= 0.7": no seed under 70%). A list, so that a recipe inheriting another replaces its bars
     bars: list[str] = field(default_factory=list)
     seeds: int = 3  # the seeds the bars are held over (IQM of the first `seeds` seeds)
+    # validation-side check corridors (or ranges, e.g. [random-3021..3070]), flown after the tests with the same
+    # checkpoint, `check_flights` flights each from seed `seed`, into <run>/check/: they decide screens between
+    # recipes (each corridor counts once), choose no checkpoint and hold no bar; never a test corridor nor one of
+    # eval.layouts. Empty: none
+    check: list[str] = field(default_factory=list)
+    check_flights: int = 2  # flights per check corridor
     # what the recipe changes against the paper's method, one short phrase each (the docs' recipe table)
     departures: list[str] = field(default_factory=list)
 
@@ -156,11 +165,13 @@ def _declared(names, stem: str) -> str:
 
 
 def check_split(layouts, plan: PlanConfig) -> None:
-    """No held-out corridor both chooses ``best.pt`` (``eval.layouts``) and tests (``plan.corridors``). The train
-    corridor may stand on both sides: it is the corridor the paper trains and tests on, never held out."""
+    """No held-out corridor both chooses ``best.pt`` (``eval.layouts``) and tests (``plan.corridors``) or checks it
+    (``plan.check``). The train corridor may stand on the first two sides: it is the corridor the paper trains and
+    tests on, never held out. (:func:`validate_plan` keeps ``plan.check`` apart from ``plan.corridors``.)"""
     if not layouts:
         return
     tests = {_same_corridor(s): s for s in expand_corridors(plan.corridors)}
+    checks = {_same_corridor(s): s for s in expand_corridors(plan.check, name="plan.check")}
     for stem in expand_corridors(layouts, name="eval.layouts"):
         if stem in EVAL_LAYOUTS or _same_corridor(stem)[0] == TRAIN_ORDER:
             continue
@@ -170,6 +181,13 @@ def check_split(layouts, plan: PlanConfig) -> None:
                 f"eval.layouts' {_declared(layouts, stem)} and plan.corridors' {_declared(plan.corridors, test)} both "
                 f"name {stem}: a corridor that chooses best.pt cannot test it; drop it from one of them"
             )
+        check = checks.get(_same_corridor(stem))
+        if check is not None:
+            raise ValueError(
+                f"eval.layouts' {_declared(layouts, stem)} and plan.check's {_declared(plan.check, check)} both name "
+                f"{stem}: the check corridors measure the chosen checkpoint apart from the corridors that chose it; "
+                "drop it from one of them"
+            )
 
 
 def plan_flights(plan: PlanConfig, flights: int) -> dict[str, int]:
@@ -177,6 +195,11 @@ def plan_flights(plan: PlanConfig, flights: int) -> dict[str, int]:
     ``flights`` (``eval.final_flights``)."""
     counts = {stem: n for key, n in plan.flights.items() for stem in expand_corridors([key])}
     return {stem: counts.get(stem, flights) for stem in expand_corridors(plan.corridors)}
+
+
+def check_corridors(plan: PlanConfig) -> dict[str, int]:
+    """``{check corridor: flights}`` (``plan.check``, ranges written out; ``plan.check_flights`` each)."""
+    return {stem: plan.check_flights for stem in expand_corridors(plan.check, name="plan.check")}
 
 
 def plan_sets(plan: PlanConfig) -> dict[str, list[str]]:
@@ -238,6 +261,7 @@ def validate_plan(plan: PlanConfig) -> PlanConfig:
         raise ValueError(f"plan.corridors names a corridor twice: {list(plan.corridors)}")
     _validate_flights(plan, corridors)
     _validate_sets(plan, corridors)
+    _validate_check(plan, corridors)
     seed("plan.seed", plan.seed)
     positive("plan.seeds", plan.seeds, integer=True)
     if not isinstance(plan.bars, list | tuple):
@@ -289,3 +313,26 @@ def _validate_sets(plan: PlanConfig, corridors: list[str]) -> None:
             raise ValueError(f"plan.sets.{name}: {missing[0]} is not a corridor of plan.corridors")
         if len(set(stems)) != len(stems):
             raise ValueError(f"plan.sets.{name} names a corridor twice: {list(members)}")
+
+
+def _validate_check(plan: PlanConfig, corridors: list[str]) -> None:
+    if not isinstance(plan.check, list | tuple):
+        raise ValueError(f"plan.check must be a list of corridors or ranges (random-3021..3070), got {plan.check!r}")
+    positive("plan.check_flights", plan.check_flights, integer=True)
+    stems = expand_corridors(plan.check, name="plan.check")
+    for stem in stems:
+        try:
+            corridor_of(stem)
+        except ValueError as err:
+            raise ValueError(f"plan.check: {err}") from None
+    if len(set(stems)) != len(stems):
+        raise ValueError(f"plan.check names a corridor twice: {list(plan.check)}")
+    tests = {_same_corridor(s): s for s in corridors}
+    for stem in stems:
+        test = tests.get(_same_corridor(stem))
+        if test is not None:
+            raise ValueError(
+                f"plan.check's {_declared(plan.check, stem)} and plan.corridors' {_declared(plan.corridors, test)} "
+                f"both name {stem}: a check corridor decides screens, a test corridor decides nothing; drop it from "
+                "one of them"
+            )

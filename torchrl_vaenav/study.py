@@ -7,14 +7,14 @@
 
 Each run is one job of a Hydra multirun of ``recipes/train.py`` (the joblib launcher: ``lanes`` jobs at once, each
 with one torch thread), with ``resume=true``: a finished run (``result.json``) is not trained again, an interrupted
-one continues from its ``latest.pt``, and every run then flies the test flights its plan lacks
-(:func:`torchrl_vaenav.evaluation.plan.fly_plan`, the function ``train()`` ends with). Runs land in
+one continues from its ``latest.pt``, and every run then flies the test and check flights its plan lacks
+(:func:`torchrl_vaenav.evaluation.plan.fly_plan` and ``fly_check``, the functions ``train()`` ends with). Runs land in
 ``<root>/<recipe>[__<overrides>]/<model>__<seed>``; the jobs' output goes to ``<that folder>/study.log``. A failed
 run does not stop the others: the driver names each at the end (with its ``error.txt``) and exits with status 1.
 ``python -m torchrl_vaenav report --collect <root>/<recipe> ...`` reports them.
 
 ``extend=<study folder>`` starts each run this study's folder lacks from a copy of that folder's run of the same
-model and seed, without its test flights (``result.json``, ``eval/``, ``eval_best/``): with a larger
+model and seed, without its test flights (``result.json``, ``eval/``, ``eval_best/``, ``check/``): with a larger
 ``collector.total_frames`` the copies continue from their ``latest.pt`` (and the replay buffer dump that
 ``replay_buffer.keep_last_dump=true`` kept) instead of starting over, and the originals stay as they were. A
 resumed run refuses a configuration that changes what it learns (only the budget, ``eval``, ``plan`` and the keys
@@ -51,7 +51,7 @@ OPTIONS = {
 ERROR_FILE = "error.txt"  # recipes/train.py writes a failed multirun job's one line there
 POLL_S = 5.0
 # what an extended run leaves behind of its origin: the marks of a finished run and its test flights
-NOT_EXTENDED = ("result.json", "final_eval.json", "summary.json", ERROR_FILE, "eval", "eval_best", "hydra")
+NOT_EXTENDED = ("result.json", "final_eval.json", "summary.json", ERROR_FILE, "eval", "eval_best", "check", "hydra")
 
 
 @dataclass(frozen=True)
@@ -258,18 +258,23 @@ def run_status(run: Path) -> str | None:
     folder = run / ("eval_best" if plan.get("checkpoint") == "best" else "eval")
     stems = expand_corridors(plan.get("corridors", []))
     missing = [s for s in stems if flights and not (folder / f"{s}.records.json").is_file()]
-    return f"test flights missing: {', '.join(missing)}" if missing else None
+    checks = expand_corridors(plan.get("check", []), name="plan.check")
+    unchecked = [s for s in checks if flights and not (run / "check" / f"{s}.records.json").is_file()]
+    if missing:
+        return f"test flights missing: {', '.join(missing)}"
+    return f"check flights missing: {len(unchecked)} of {len(checks)} corridors" if unchecked else None
 
 
 def summary_lines(run: Path) -> list[str]:
     """Finish share, Eq. 2 and distance of a finished run's test flights: one line per test corridor outside the
-    plan's named sets, then one per set (``plan.sets``), the mean over its corridors as the report pools it."""
+    plan's named sets, then one per set (``plan.sets``), the mean over its corridors as the report pools it, then
+    the check corridors' mean (``plan.check``, validation-side) where they are flown."""
     import json
 
     from torchrl_vaenav.evaluation.metrics import mean_over_corridors, summarise
-    from torchrl_vaenav.evaluation.plan import EVAL_FOLDERS
+    from torchrl_vaenav.evaluation.plan import CHECK_FOLDER, EVAL_FOLDERS
     from torchrl_vaenav.evaluation.records import records_from_json
-    from torchrl_vaenav.plan_config import PlanConfig, expand_corridors, plan_sets
+    from torchrl_vaenav.plan_config import PlanConfig, check_corridors, expand_corridors, plan_sets
 
     plan = PlanConfig(**(json.loads((run / "config.json").read_text()).get("plan") or {}))
     summaries = {}
@@ -282,6 +287,14 @@ def summary_lines(run: Path) -> list[str]:
     rows = [(stem, s, "") for stem, s in summaries.items() if stem not in in_sets]
     for name, members in sets.items():
         rows.append((name, mean_over_corridors([summaries[m] for m in members]), f", {len(members)} corridors pooled"))
+    checks = check_corridors(plan)
+    if checks and all((run / CHECK_FOLDER / f"{stem}.records.json").is_file() for stem in checks):
+        flown = []
+        for stem in checks:
+            path = run / CHECK_FOLDER / f"{stem}.records.json"
+            records = next(iter(records_from_json(path.read_text(), source=str(path)).values()))
+            flown.append(summarise(records, len(records[0].layout)))
+        rows.append(("check", mean_over_corridors(flown), f", {len(checks)} corridors pooled, validation-side"))
     lines = [
         f"  {name:<12} finish {100 * s['success_rate']:5.1f}%  Eq. 2 {100 * s['average_avoidance_rate']:5.1f}%  "
         f"distance {s['average_distance_m']:4.1f} m  ({s['flights']} flights of {plan.checkpoint}.pt{pooled})"

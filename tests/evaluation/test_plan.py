@@ -1,6 +1,7 @@
 """fly_plan flies each corridor of a plan as many times as the plan says (plan.flights, else eval.final_flights),
 ranges written out, and the study driver finds every corridor's records."""
 
+import dataclasses
 import json
 from types import SimpleNamespace
 
@@ -45,3 +46,38 @@ def test_the_study_driver_finds_every_corridor_of_a_range(tmp_path):
     for stem in ("train", "random-1"):
         (run / "eval_best" / f"{stem}.records.json").write_text(records_to_json({"stm": records([9, 9])}))
     assert driver.run_status(run) == "test flights missing: random-2"
+
+
+def test_fly_check_flies_the_check_corridors_into_their_own_folder(tmp_path, monkeypatch):
+    """plan.check: check_flights flights each from plan.seed, with plan.checkpoint's file, into <run>/check/ (no
+    flight-end figures), read again where flown; the driver counts a run without them as unfinished."""
+    flown = {}
+
+    def fly_corridor(agent, stem, seeds, **_):
+        flown[stem] = list(seeds)
+        return [FlightRecord(s, TRAIN, 12.0, 3, 4, False, 60, False) for s in seeds]
+
+    loaded = []
+    monkeypatch.setattr("torchrl_vaenav.agent_io.load_agent", lambda path: loaded.append(path.name) or fake_agent(path))
+    monkeypatch.setattr(plan_module, "fly_corridor", fly_corridor)
+    plan = PlanConfig(checkpoint="best", corridors=["train"], check=["random-3021..3023"], check_flights=2, seed=7)
+    (tmp_path / "best.pt").write_bytes(b"")
+    summaries = plan_module.fly_check(tmp_path, plan, progress=False)
+    assert list(summaries) == ["random-3021", "random-3022", "random-3023"] and loaded == ["best.pt"]
+    assert flown == {f"random-{n}": [7, 8] for n in (3021, 3022, 3023)}
+    assert sorted(p.name for p in (tmp_path / "check").iterdir()) == sorted(
+        f"random-{n}.{ext}" for n in (3021, 3022, 3023) for ext in ("csv", "md", "records.json")
+    )
+    assert not (tmp_path / "eval_best").exists()
+    flown.clear()
+    assert plan_module.fly_check(tmp_path, plan, progress=False) == summaries and flown == {}
+    assert plan_module.fly_check(tmp_path, PlanConfig(), progress=False) == {}  # no check corridors: nothing flown
+
+    (tmp_path / "eval_best").mkdir()
+    (tmp_path / "eval_best" / "train.records.json").write_text(records_to_json({"stm": records([9, 9])}))
+    config = {"plan": dataclasses.asdict(plan), "eval": {"final_flights": 2}}
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    (tmp_path / "result.json").write_text("{}")
+    assert driver.run_status(tmp_path) is None
+    (tmp_path / "check" / "random-3022.records.json").unlink()
+    assert driver.run_status(tmp_path) == "check flights missing: 1 of 3 corridors"

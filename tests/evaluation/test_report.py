@@ -236,3 +236,41 @@ def test_the_bars_name_a_run_s_command_line_overrides_against_its_composed_recip
     notes = [n for n in rb.side_by_side(groups, plans) if n.startswith("- paper (runs")]
     assert notes[0] == "- paper (runs `stm_paper`): none (the paper's method)."
     assert notes[1].endswith('; beyond the recipe: seed 0: `eval.select="finish"`; seed 1: nothing.')
+
+
+def test_the_check_corridors_are_reported_under_the_bars_and_hold_none(tmp_path):
+    """plan.check's flights (check/) are collected and given per recipe as a validation-side line: each corridor
+    counts once, the IQM over the seeds that flew them all, and no bar reads them."""
+    plan = {
+        "recipe": "val",
+        "checkpoint": "best",
+        "corridors": ["train"],
+        "bars": ["train.finish >= 0.9"],
+        "check": ["random-3021..3022"],
+        "check_flights": 2,
+    }
+    check = [{"random-3021": [9, 9], "random-3022": [0, 0]}, {"random-3021": [9, 0], "random-3022": [9, 9]}, {}]
+    for seed, flights in enumerate(check):
+        run = _plan_run(tmp_path / "runs", f"val__{seed}", [0] * 4, plan=plan)
+        (run / "eval_best").mkdir()
+        (run / "eval_best" / "train.records.json").write_text(records_to_json({"stm": records([9, 9, 9, 9])}))
+        for stem, passed in flights.items():
+            (run / "check").mkdir(exist_ok=True)
+            (run / "check" / f"{stem}.records.json").write_text(records_to_json({"stm": records(passed)}))
+        collect_run(run, tmp_path / "study" / run.name)
+    groups = groups_of(load_study(tmp_path / "study"))
+    assert sorted(groups["val"][0].checks) == ["random-3021", "random-3022"] and not groups["val"][2].checks
+    assert all(not stem.endswith(("3021", "3022")) for run in groups["val"] for stem in run.evals)
+    plans = rb.group_plans(groups)
+    line, check_line, split = rb.recipe_lines("val", groups["val"], plans["val"])
+    assert line.endswith("Bars met: 1 of 1.") and split.startswith("    - split: ")
+    # seed 0: (100% + 0%) / 2 = 50%; seed 1: (50% + 100%) / 2 = 75%; IQM of the two = 62.5%
+    assert check_line.startswith(
+        "    - check, validation-side (random-3021, random-3022, 2 corridors, 2 flights each; chose no checkpoint, "
+        "holds no bar): finish 62.5%, Eq. 2 "
+    )
+    assert check_line.endswith(
+        "IQM over 2 seed(s) (finish per seed 0: 50.0%, 1: 75.0%); seed(s) 2 not flown on them."
+    ), check_line
+    with pytest.raises(ValueError, match="plan.bars .corridor family or set."):
+        rb.config_plan({"plan": {**plan, "bars": ["check.finish >= 0.5"]}})

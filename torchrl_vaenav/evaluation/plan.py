@@ -5,7 +5,9 @@ A plan (:class:`~torchrl_vaenav.plan_config.PlanConfig`) names the test corridor
 ``random-<N>``, ranges such as ``random-5001..5010``), their flights where they differ from ``eval.final_flights``
 (``plan.flights``), the checkpoint its figures read (``latest.pt`` into ``<run>/eval/``, ``best.pt`` into
 ``<run>/eval_best/``) and the first test flight's seed. Each corridor is written as ``<stem>.md``, ``<stem>.csv``,
-``<stem>.records.json`` (every flight) and, when some flight failed, ``<stem>.ends.png``.
+``<stem>.records.json`` (every flight) and, when some flight failed, ``<stem>.ends.png``. The plan's check corridors
+(``plan.check``, validation-side: they decide screens) are flown by :func:`fly_check` with the same checkpoint and
+seeds into ``<run>/check/`` (no figures: there are fifty of them).
 """
 
 from __future__ import annotations
@@ -18,10 +20,11 @@ from torchrl_vaenav.evaluation.compare import comparison_markdown, write_compari
 from torchrl_vaenav.evaluation.flights import fly_policy
 from torchrl_vaenav.evaluation.metrics import summarise
 from torchrl_vaenav.evaluation.records import FlightRecord, records_from_json, records_to_json
-from torchrl_vaenav.plan_config import PlanConfig, corridor_layout, corridor_of, plan_flights
+from torchrl_vaenav.plan_config import PlanConfig, check_corridors, corridor_layout, corridor_of, plan_flights
 
 CHECKPOINT_FILES = {"latest": "latest.pt", "best": "best.pt"}  # plan.checkpoint -> the file flown
 EVAL_FOLDERS = {"latest": "eval", "best": "eval_best"}  # plan.checkpoint -> where its flights are written
+CHECK_FOLDER = "check"  # where the plan's check corridors' flights are written (plan.checkpoint's file)
 
 
 def policy_name(agent, path: str | Path) -> str:
@@ -41,9 +44,11 @@ def fly_corridor(agent, stem: str, seeds: Sequence[int], *, progress: bool = Tru
         env.close()
 
 
-def write_corridor(results: Mapping[str, Sequence[FlightRecord]], out: str | Path, stem: str) -> str:
+def write_corridor(
+    results: Mapping[str, Sequence[FlightRecord]], out: str | Path, stem: str, *, figure: bool = True
+) -> str:
     """Write one corridor's flights of one or more policies: ``<out>/<stem>.md`` / ``.csv`` / ``.records.json``
-    (and ``.ends.png`` when a flight failed). Returns the Markdown table."""
+    (and, with ``figure``, ``.ends.png`` when a flight failed). Returns the Markdown table."""
     from torchrl_vaenav.evaluation.figures import flight_ends_figure  # matplotlib: only when writing
 
     out = Path(out)
@@ -52,7 +57,7 @@ def write_corridor(results: Mapping[str, Sequence[FlightRecord]], out: str | Pat
     write_text_atomic(out / f"{stem}.md", table)
     write_comparison_csv(results, out / f"{stem}.csv")
     write_text_atomic(out / f"{stem}.records.json", records_to_json(dict(results)))
-    if any(not r.success for records in results.values() for r in records):
+    if figure and any(not r.success for records in results.values() for r in records):
         flight_ends_figure(results, out / f"{stem}.ends.png", layout=corridor_layout(stem))
     return table
 
@@ -101,15 +106,46 @@ def fly_plan(
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
     run = Path(run)
+    counts = plan_flights(plan, flights)
+    return _fly_corridors(run, plan, counts, run / EVAL_FOLDERS[plan.checkpoint], progress, say, workers, figure=True)
+
+
+def fly_check(
+    run: str | Path,
+    plan: PlanConfig,
+    *,
+    progress: bool = True,
+    say: Callable[[str], None] | None = None,
+    workers: int = 1,
+) -> dict[str, dict]:
+    """Fly a finished run's check corridors (``plan.check``, validation-side), ``plan.check_flights`` each from
+    seeds ``plan.seed``, ... with ``plan.checkpoint``'s file, into ``<run>/check/``; a corridor already flown is
+    read, as in :func:`fly_plan`. ``{}`` for a plan without check corridors.
+
+    Returns:
+        ``{stem: summary}`` in the plan's order.
+
+    Raises:
+        CheckpointError: the checkpoint is missing or does not load.
+        ValueError: ``workers`` below 1.
+    """
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    run = Path(run)
+    return _fly_corridors(run, plan, check_corridors(plan), run / CHECK_FOLDER, progress, say, workers, figure=False)
+
+
+def _fly_corridors(run: Path, plan, counts: dict[str, int], out: Path, progress, say, workers, *, figure: bool):
+    """Fly ``{stem: flights}`` from seed ``plan.seed`` with ``plan.checkpoint``'s file into ``out``, reading the
+    corridors already flown: ``{stem: summary}``."""
     checkpoint = run / CHECKPOINT_FILES[plan.checkpoint]
-    out = run / EVAL_FOLDERS[plan.checkpoint]
-    corridors = {stem: list(range(plan.seed, plan.seed + count)) for stem, count in plan_flights(plan, flights).items()}
+    corridors = {stem: list(range(plan.seed, plan.seed + count)) for stem, count in counts.items()}
     flown = {stem: _flown(out / f"{stem}.records.json", seeds) for stem, seeds in corridors.items()}
     missing = {stem: seeds for stem, seeds in corridors.items() if flown[stem] is None}
     if missing:
         fly = _fly_in_processes if workers > 1 and len(missing) > 1 else _fly_here
         for stem, (name, records) in fly(checkpoint, missing, progress=progress, run=run.name, workers=workers):
-            write_corridor({name: records}, out, stem)
+            write_corridor({name: records}, out, stem, figure=figure)
             flown[stem] = records
     summaries = {}
     for stem, records in flown.items():

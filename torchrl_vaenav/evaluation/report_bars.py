@@ -25,7 +25,14 @@ from omegaconf import OmegaConf
 
 from torchrl_vaenav.config import TrainConfig, not_learning
 from torchrl_vaenav.evaluation.stats import SeedAggregate, seed_aggregate
-from torchrl_vaenav.evaluation.study import BEST, PAPER_REARRANGED_STM_RATE, PAPER_TRAIN, StudyRun, run_summary
+from torchrl_vaenav.evaluation.study import (
+    BEST,
+    PAPER_REARRANGED_STM_RATE,
+    PAPER_TRAIN,
+    StudyRun,
+    check_summary,
+    run_summary,
+)
 from torchrl_vaenav.plan_config import BAR_FAMILIES, PlanConfig, corridor_of, expand_corridors, parse_bar, validate_plan
 from torchrl_vaenav.sim.layouts import DRAWN_LAYOUTS
 
@@ -221,6 +228,43 @@ def split_line(runs: Sequence[StudyRun], plan: PlanConfig) -> str:
     return f"    - split: {chose}; tests, which chose no checkpoint: {', '.join(tests)}{sets}{chosen}."
 
 
+def check_line(runs: Sequence[StudyRun], plan: PlanConfig) -> str | None:
+    """The check corridors' figures of a recipe's seeds (validation-side: they decide screens, choose no checkpoint
+    and hold no bar): the IQM over the seeds that flew all of them, with each seed's finish share. The corridors are
+    ``plan.check``'s, else (runs recorded before plans named check corridors) those every run flew into ``check/``.
+    ``None`` where no run flew them."""
+    flown = [r for r in runs if r.checks]
+    if plan.check:
+        stems = expand_corridors(plan.check, name="plan.check")
+    elif flown:
+        stems = sorted(set.intersection(*(set(r.checks) for r in flown)), key=_corridor_key)
+    else:
+        return None
+    rows = [(r, x) for r in runs if (x := check_summary(r, stems)) is not None]
+    if not rows:
+        return None
+    fig = {metric: seed_aggregate([x[key] for _, x in rows]) for metric, key in METRICS.items()}
+    flights = {len(recs) for r, _ in rows for s, recs in r.checks.items() if s in stems}
+    each = _each(flights.pop()) if len(flights) == 1 else "flights differing between corridors"
+    seeds = ", ".join(f"{r.seed}: {100 * x['success_rate']:.1f}%" for r, x in rows)
+    lacking = [str(r.seed) for r in runs if all(r is not q for q, _ in rows)]
+    few = f"; seed(s) {', '.join(lacking)} not flown on them" if lacking else ""
+    return (
+        f"    - check, validation-side ({_span(stems)}, {len(stems)} corridors, {each}; chose no checkpoint, holds no "
+        f"bar): {figures_text(fig)}, IQM over {len(rows)} seed(s) (finish per seed {seeds}){few}."
+    )
+
+
+def _corridor_key(stem: str):
+    layout, layout_seed = corridor_of(stem)
+    return (str(layout), -1 if layout_seed is None else layout_seed)
+
+
+def _span(stems: Sequence[str]) -> str:
+    """``random-3021, ..., random-3070`` for a long list of corridors, else all of them."""
+    return ", ".join(stems) if len(stems) <= 3 else f"{stems[0]}, ..., {stems[-1]}"
+
+
 def _each(flights) -> str:
     return f"{flights} flight{'' if flights == 1 else 's'} each"
 
@@ -261,7 +305,8 @@ def recipe_lines(group: str, runs: Sequence[StudyRun], plan: PlanConfig) -> list
             if (x := figures(runs, prefix + f, plan.sets))
         ]
         lines.append(f"    - over all {len(runs)} seeds: " + "; ".join(every) + ".")
-    return [*lines, split_line(runs, plan)]
+    check = check_line(held, plan)
+    return [*lines, *([check] if check else []), split_line(runs, plan)]
 
 
 CHECKPOINTS = {"latest": "latest.pt", "best": "best.pt"}

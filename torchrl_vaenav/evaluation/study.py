@@ -43,6 +43,7 @@ PAPER_REARRANGED = {"stm": f"about {100 * PAPER_REARRANGED_STM_RATE:.0f}%"}  # t
 # layout stems carry this prefix ("best-train"), those of latest.pt (eval/) none
 BEST = "best-"
 EVAL_FOLDERS = {"eval": "", "eval_best": BEST}
+CHECK = "check"  # the check corridors' flights (plan.check), kept apart from the test flights: StudyRun.checks
 
 
 @dataclass
@@ -55,6 +56,8 @@ class StudyRun:
     config: dict = field(default_factory=dict)
     summary: dict = field(default_factory=dict)
     evals: dict[str, list[FlightRecord]] = field(default_factory=dict)  # layout stem -> records
+    # the check corridors' flights (check/, plan.check: validation-side, never a test figure): stem -> records
+    checks: dict[str, list[FlightRecord]] = field(default_factory=dict)
     depth: dict[int, float] = field(default_factory=dict)  # obstacle id -> depth error (m)
     path: Path | None = None
 
@@ -115,7 +118,7 @@ def collect_run(run: str | Path, dest: str | Path, *, depth_frames=None) -> Path
             write_json_atomic(summary, data)
     if (run / "csv" / "scalars").is_dir():
         shutil.copytree(run / "csv" / "scalars", dest / "scalars", dirs_exist_ok=True)
-    for folder in EVAL_FOLDERS:
+    for folder in (*EVAL_FOLDERS, CHECK):
         if (run / folder).is_dir():
             (dest / folder).mkdir(exist_ok=True)
             for path in (run / folder).glob("*"):
@@ -180,7 +183,8 @@ def _check_scalars(folder: Path) -> None:
 
 def load_run(folder: str | Path) -> StudyRun:
     """One run folder of a study. A trained run needs ``config.json``, ``summary.json`` and the training
-    curves' ``scalars/``; the ``reference`` folder only its evaluations. Every file present must parse.
+    curves' ``scalars/``; the ``reference`` folder only its evaluations. Every file present must parse; the test
+    flights (``eval/``, ``eval_best/``) become ``evals``, the check corridors' (``check/``) ``checks``.
 
     Raises:
         ValueError: naming the file that is missing, truncated or damaged.
@@ -200,6 +204,8 @@ def load_run(folder: str | Path) -> StudyRun:
     for sub, prefix in EVAL_FOLDERS.items():
         for path in sorted((folder / sub).glob("*.records.json")):
             run.evals[prefix + path.name.removesuffix(".records.json")] = _records(folder, path)
+    for path in sorted((folder / CHECK).glob("*.records.json")):
+        run.checks[path.name.removesuffix(".records.json")] = _records(folder, path)
     if (folder / "depth_by_obstacle.json").is_file():
         depth = _read_json(folder, "depth_by_obstacle.json")
         try:
@@ -279,6 +285,16 @@ def run_summary(run: StudyRun, family: str, sets: Mapping[str, Sequence[str]] | 
         out["times_avoided"] = parts[0]["times_avoided"]
         out["avoidance_rates"] = parts[0]["avoidance_rates"]
         out["order"] = run.evals[stems[0]][0].layout
+    return out
+
+
+def check_summary(run: StudyRun, stems: Sequence[str]) -> dict | None:
+    """A run's metrics over the check corridors ``stems`` (``plan.check``'s, flown into ``check/``), each corridor
+    counting once (:func:`~torchrl_vaenav.evaluation.metrics.mean_over_corridors`); ``None`` unless all are flown."""
+    if not stems or any(s not in run.checks for s in stems):
+        return None
+    out = mean_over_corridors([summarise(run.checks[s], N_OBSTACLES) for s in stems])
+    out["corridors"] = len(stems)
     return out
 
 

@@ -27,7 +27,7 @@ from torchrl_vaenav.config import TrainConfig, corridor_of, layout_mix, resolve_
 from torchrl_vaenav.envs.factory import make_base_env, make_env, make_state_transforms
 from torchrl_vaenav.evaluation import fly_policy, summarise
 from torchrl_vaenav.evaluation.metrics import mean_over_corridors
-from torchrl_vaenav.evaluation.plan import CHECKPOINT_FILES, fly_plan
+from torchrl_vaenav.evaluation.plan import CHECKPOINT_FILES, fly_check, fly_plan
 from torchrl_vaenav.models import ConvVAE, ModelSpec, make_agent, make_exploration, model_spec, resolve_trunk
 from torchrl_vaenav.objectives import CompiledTD3Loss, SharedTrunkTD3Loss, VAELoss
 from torchrl_vaenav.plan_config import expand_corridors
@@ -411,8 +411,9 @@ class Trainer:
 
 def train(cfg: TrainConfig) -> TrainResult:
     """Train ``cfg.model.name`` with TD3 (and its VAE); checkpoints and logs go to ``cfg.output_dir``. A finished run
-    then flies its test flights (``eval.final_flights`` on each corridor of ``cfg.plan``, :func:`fly_plan`): their
-    summaries are ``result.test`` and ``<output_dir>/final_eval.json``."""
+    then flies its test flights (``eval.final_flights`` on each corridor of ``cfg.plan``, :func:`fly_plan`) and its
+    check corridors (``plan.check``, :func:`fly_check`): the tests' summaries are ``result.test``, both are in
+    ``<output_dir>/final_eval.json``."""
     trainer = Trainer(cfg)
     try:
         result = trainer.run()
@@ -421,8 +422,9 @@ def train(cfg: TrainConfig) -> TrainResult:
             result.test = fly_plan(
                 out, cfg.plan, flights=e.final_flights, progress=cfg.progress, workers=e.final_workers
             )
+            check = fly_check(out, cfg.plan, progress=cfg.progress, workers=e.final_workers)
             checkpoint = CHECKPOINT_FILES[cfg.plan.checkpoint]
-            final = {"checkpoint": checkpoint, "seed": cfg.plan.seed, "corridors": result.test}
+            final = {"checkpoint": checkpoint, "seed": cfg.plan.seed, "corridors": result.test, "check": check}
             write_json_atomic(out / "final_eval.json", final)
             if cfg.eval.video:
                 log_flight_video(cfg, trainer.logger, out, trainer.counters.frames)
