@@ -274,3 +274,5 @@ def test_the_check_corridors_are_reported_under_the_bars_and_hold_none(tmp_path)
     ), check_line
     with pytest.raises(ValueError, match="plan.bars .corridor family or set."):
         rb.config_plan({"plan": {**plan, "bars": ["check.finish >= 0.5"]}})
+    (row,) = [r for r in rb.side_by_side(groups, plans) if r.startswith(f"| {rb.CHECK_ROW} |")]
+    assert row.startswith(f"| {rb.CHECK_ROW} | - | 62.5% ") and row.endswith(" (2 seeds) |"), row

@@ -228,11 +228,9 @@ def split_line(runs: Sequence[StudyRun], plan: PlanConfig) -> str:
     return f"    - split: {chose}; tests, which chose no checkpoint: {', '.join(tests)}{sets}{chosen}."
 
 
-def check_line(runs: Sequence[StudyRun], plan: PlanConfig) -> str | None:
-    """The check corridors' figures of a recipe's seeds (validation-side: they decide screens, choose no checkpoint
-    and hold no bar): the IQM over the seeds that flew all of them, with each seed's finish share. The corridors are
-    ``plan.check``'s, else (runs recorded before plans named check corridors) those every run flew into ``check/``.
-    ``None`` where no run flew them."""
+def check_figures(runs: Sequence[StudyRun], plan: PlanConfig):
+    """``(figures, corridors, [(run, its summary)])`` over the check corridors of ``runs`` (``plan.check``'s, else
+    those every run that flew some flew into ``check/``), or ``None`` where no run flew them all."""
     flown = [r for r in runs if r.checks]
     if plan.check:
         stems = expand_corridors(plan.check, name="plan.check")
@@ -243,7 +241,18 @@ def check_line(runs: Sequence[StudyRun], plan: PlanConfig) -> str | None:
     rows = [(r, x) for r in runs if (x := check_summary(r, stems)) is not None]
     if not rows:
         return None
-    fig = {metric: seed_aggregate([x[key] for _, x in rows]) for metric, key in METRICS.items()}
+    return {metric: seed_aggregate([x[key] for _, x in rows]) for metric, key in METRICS.items()}, stems, rows
+
+
+def check_line(runs: Sequence[StudyRun], plan: PlanConfig) -> str | None:
+    """The check corridors' figures of a recipe's seeds (validation-side: they decide screens, choose no checkpoint
+    and hold no bar): the IQM over the seeds that flew all of them, with each seed's finish share. The corridors are
+    ``plan.check``'s, else (runs recorded before plans named check corridors) those every run flew into ``check/``.
+    ``None`` where no run flew them."""
+    found = check_figures(runs, plan)
+    if found is None:
+        return None
+    fig, stems, rows = found
     flights = {len(recs) for r, _ in rows for s, recs in r.checks.items() if s in stems}
     each = _each(flights.pop()) if len(flights) == 1 else "flights differing between corridors"
     seeds = ", ".join(f"{r.seed}: {100 * x['success_rate']:.1f}%" for r, x in rows)
@@ -310,6 +319,7 @@ def recipe_lines(group: str, runs: Sequence[StudyRun], plan: PlanConfig) -> list
 
 
 CHECKPOINTS = {"latest": "latest.pt", "best": "best.pt"}
+CHECK_ROW = "check corridors (validation-side, no bar): finish IQM"  # the side-by-side table's row
 
 
 def bar_lines(groups: Mapping[str, Sequence[StudyRun]], plans: Mapping[str, PlanConfig]) -> list[str]:
@@ -370,6 +380,9 @@ def side_by_side(groups: Mapping[str, Sequence[StudyRun]], plans: Mapping[str, P
                     agg = fig[metric]
                     cell = agg.iqm.format(100, unit="%") if metric != "distance" else f"{agg.iqm.point:.1f} m"
                 rows[f"{family_name(family)}: {LABELS[metric]} IQM"].append(cell)
+        found = check_figures(groups[group], plan)
+        cell = f"{found[0]['finish'].iqm.format(100, unit='%')} ({len(found[2])} seeds)" if found else "-"
+        rows.setdefault(CHECK_ROW, ["-"] * (len(rows["runs"]) - 1)).append(cell)
         departures = "; ".join(plan.departures) or "none (the paper's method)"
         notes.append(f"- {plan.recipe} (runs `{group}`): {departures}{overrides_text(groups[group], plan)}.")
     counts = " (or as many as a plan's `plan.flights` gives)" if any(p.flights for p in plans.values()) else ""
