@@ -37,7 +37,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_vaenav.checkpoint import CheckpointError, write_json_atomic, write_text_atomic
-from torchrl_vaenav.config import NOT_LEARNING, TrainConfig, error_line, validate
+from torchrl_vaenav.config import NOT_LEARNING, TrainConfig, error_line, resume_changes, validate
 from torchrl_vaenav.evaluation.plan import fly_check, fly_plan
 from torchrl_vaenav.evaluation.tables import flight_summary_line
 from torchrl_vaenav.run_logs import counters_record
@@ -134,9 +134,26 @@ def fail(config: TrainConfig | None, message: str) -> None:
 
 
 def fly_finished(config: TrainConfig) -> None:
-    """A finished run (``result.json``) resumed: no training; fly the test and check flights its plan lacks."""
+    """A finished run (``result.json``) resumed: no training; fly the test and check flights its plan lacks.
+
+    The run's ``config.json`` then records the plan it was flown under, so the report judges it by that plan. Only
+    the ``eval`` and ``plan`` sections (and the keys that change no learning) may differ from the run's own: a
+    finished run resumed with another learning configuration or budget is refused (``CheckpointError``), for its
+    checkpoints would be reported as runs of a recipe that did not train them.
+    """
     out = Path(config.output_dir)
-    print(f"{out}: finished already (result.json); flying the test flights it lacks")
+    saved = _saved_config(out)
+    changed = resume_changes(saved, config) if saved is not None else []
+    if saved is not None and saved.get("collector", {}).get("total_frames") != config.collector.total_frames:
+        frames = saved.get("collector", {}).get("total_frames")
+        changed.append(f"collector.total_frames: {frames!r} -> {config.collector.total_frames!r}")
+    if changed:
+        raise CheckpointError(
+            f"{out} finished under another configuration ({'; '.join(changed)}): a finished run may be flown under "
+            "another eval or plan section only; to train it longer, start a copy with the study driver's extend=, "
+            "or choose another output_dir"
+        )
+    print(f"{out}: finished already (result.json); flying the test and check flights it lacks")
     if config.eval.final_flights:
         fly_plan(
             out,
@@ -147,6 +164,26 @@ def fly_finished(config: TrainConfig) -> None:
             workers=config.eval.final_workers,
         )
         fly_check(out, config.plan, progress=config.progress, say=print, workers=config.eval.final_workers)
+    plan = config.to_dict()["plan"]
+    if saved is not None and saved.get("plan") != plan:
+        write_json_atomic(out / "config.json", {**saved, "plan": plan})
+        print(f"{out}/config.json: the plan recorded is now {config.plan.recipe}'s, the one just flown")
+
+
+def _saved_config(out: Path) -> dict | None:
+    """A finished run's ``config.json``, or ``None`` where it has none (a run of an older version)."""
+    import json
+
+    path = out / "config.json"
+    if not path.is_file():
+        return None
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise CheckpointError(f"{path} is unreadable or not valid JSON ({err})") from None
+    if not isinstance(saved, dict):
+        raise CheckpointError(f"{path} holds a JSON {type(saved).__name__}, expected an object")
+    return saved
 
 
 @hydra.main(config_path="config", config_name="train", version_base="1.3")

@@ -1,7 +1,10 @@
 """The corridor names a plan and ``eval.layouts`` share (ranges, the validation/test split), per-corridor flight
 counts and named test sets (torchrl_vaenav.plan_config), and the one list of keys that change no training."""
 
+import copy
 import dataclasses
+import json
+import re
 import sys
 from pathlib import Path
 
@@ -216,3 +219,38 @@ def test_check_corridors_stand_apart_from_the_tests_and_from_the_corridors_that_
                        r"both name random-3021: the check corridors measure the chosen checkpoint apart"):  # fmt: skip
         validate(cfg)
     assert check_corridors(ok) == {f"random-{n}": 2 for n in range(3021, 3071)}
+
+
+def test_a_finished_run_flown_under_another_plan_records_it_and_refuses_another_training(tmp_path, monkeypatch):
+    """recipes/train.py resume=true on a finished run: the flights its new plan lacks are flown and config.json
+    records that plan; a change of what it learned, or of its budget, is refused in one line before any flight."""
+    from torchrl_vaenav.checkpoint import CheckpointError
+
+    sys.path.insert(0, str(ROOT / "recipes"))
+    try:
+        import train
+    finally:
+        sys.path.pop(0)
+    flown = []
+    monkeypatch.setattr(train, "fly_plan", lambda out, plan, **_: flown.append(("tests", plan.recipe)))
+    monkeypatch.setattr(train, "fly_check", lambda out, plan, **_: flown.append(("check", plan.recipe)))
+    cfg = TrainConfig()
+    cfg.output_dir = str(tmp_path)
+    (tmp_path / "config.json").write_text(json.dumps(cfg.to_dict()))
+    (tmp_path / "result.json").write_text("{}")
+    for change, message in (
+        (lambda c: setattr(c.optim, "mirror", 0.5), "optim.mirror: 0.0 -> 0.5"),
+        (lambda c: setattr(c.collector, "total_frames", 2 * c.collector.total_frames), "collector.total_frames: "),
+    ):
+        other = copy.deepcopy(cfg)
+        change(other)
+        with pytest.raises(CheckpointError, match=f"finished under another configuration \\({re.escape(message)}"):
+            train.fly_finished(other)
+    assert flown == [] and json.loads((tmp_path / "config.json").read_text()) == cfg.to_dict()
+    later = copy.deepcopy(cfg)
+    later.plan = dataclasses.replace(cfg.plan, recipe="later", check=["random-3021..3022"])
+    train.fly_finished(later)
+    assert flown == [("tests", "later"), ("check", "later")]
+    saved = json.loads((tmp_path / "config.json").read_text())
+    assert saved == {**cfg.to_dict(), "plan": later.to_dict()["plan"]}
+    assert saved["plan"]["check"] == ["random-3021..3022"]
