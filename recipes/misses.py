@@ -5,8 +5,9 @@ corridor (its texture style, its order and shifts, its finish share).
     python recipes/misses.py results/confirm/stm_allnearmir__* --eval eval_best --corridors 'random-100*'
 
 Each run is a run folder or its collected copy under ``results/``; ``--eval`` names its records' folder (``eval``:
-latest.pt's flights, ``eval_best``: best.pt's) and ``--corridors`` a glob over the corridor names (``train``,
-``rearranged``, ``random-1001``, ...). The sides: :mod:`torchrl_vaenav.evaluation.misses`.
+latest.pt's flights, ``eval_best``: best.pt's, ``check``: the plan's check corridors') and ``--corridors`` a glob
+over the corridor names (``train``, ``rearranged``, ``random-1001``, ...). The sides:
+:mod:`torchrl_vaenav.evaluation.misses`.
 """
 
 from __future__ import annotations
@@ -33,7 +34,9 @@ def corridor_records(runs: list[Path], folder: str, pattern: str) -> list[tuple[
     for run in runs:
         where = run / folder
         if not where.is_dir():
-            raise FileNotFoundError(f"{run} has no {folder}/ folder of flight records (accepted: eval, eval_best)")
+            raise FileNotFoundError(
+                f"{run} has no {folder}/ folder of flight records (accepted: eval, eval_best, check)"
+            )
         for path in sorted(where.glob(f"*{SUFFIX}")):
             stem = path.name[: -len(SUFFIX)]
             if not fnmatch.fnmatchcase(stem, pattern):
@@ -50,7 +53,11 @@ def corridor_records(runs: list[Path], folder: str, pattern: str) -> list[tuple[
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", type=Path, help="run folders (or their collected copies)")
-    parser.add_argument("--eval", default="eval", help="the records' folder: eval (latest.pt) or eval_best (best.pt)")
+    parser.add_argument(
+        "--eval",
+        default="eval",
+        help="the records' folder: eval (latest.pt), eval_best (best.pt) or check (the check corridors)",
+    )
     parser.add_argument("--corridors", default="*", help="a glob over corridor names, e.g. 'random-*' or train")
     args = parser.parse_args(argv)
     try:
