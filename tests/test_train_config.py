@@ -173,6 +173,9 @@ BAD = [  # (field, value, message)
     ("plan.bars", ["train.eq2 >= 0.9", "train.eq2 >= 0.8"], r"plan\.bars states train\.eq2 twice"),
     ("plan.bars", ["fresh.eq2 >= 0.9"], r"plan\.bars \(corridor family or set\): unknown 'fresh'"),
     ("plan.departures", [""], r"plan\.departures must be a list of non-empty strings"),
+    ("plan.check", ["rearranged"], r"plan\.check's rearranged and plan\.corridors' rearranged both name rearranged"),
+    ("plan.check", ["random-2..1"], r"plan\.check: the range 'random-2\.\.1' runs backwards"),
+    ("plan.check_flights", 0, f"plan.check_flights {INTEGER} > 0, got 0"),
 ]
 
 
