@@ -276,3 +276,5 @@ def test_the_check_corridors_are_reported_under_the_bars_and_hold_none(tmp_path)
         rb.config_plan({"plan": {**plan, "bars": ["check.finish >= 0.5"]}})
     (row,) = [r for r in rb.side_by_side(groups, plans) if r.startswith(f"| {rb.CHECK_ROW} |")]
     assert row.startswith(f"| {rb.CHECK_ROW} | - | 62.5% ") and row.endswith(" (2 seeds) |"), row
+    groups["val"] = [run for run in groups["val"] if not run.checks]  # no run flew them: no row
+    assert not any(r.startswith(f"| {rb.CHECK_ROW} |") for r in rb.side_by_side(groups, plans))

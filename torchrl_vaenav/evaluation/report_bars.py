@@ -385,6 +385,8 @@ def side_by_side(groups: Mapping[str, Sequence[StudyRun]], plans: Mapping[str, P
         rows.setdefault(CHECK_ROW, ["-"] * (len(rows["runs"]) - 1)).append(cell)
         departures = "; ".join(plan.departures) or "none (the paper's method)"
         notes.append(f"- {plan.recipe} (runs `{group}`): {departures}{overrides_text(groups[group], plan)}.")
+    if all(cell == "-" for cell in rows.get(CHECK_ROW, [])):  # no recipe's runs flew check corridors
+        rows.pop(CHECK_ROW, None)
     counts = " (or as many as a plan's `plan.flights` gives)" if any(p.flights for p in plans.values()) else ""
     return [
         "## The recipes side by side",
