@@ -170,24 +170,33 @@ def check_split(layouts, plan: PlanConfig) -> None:
     tests on, never held out. (:func:`validate_plan` keeps ``plan.check`` apart from ``plan.corridors``.)"""
     if not layouts:
         return
-    tests = {_same_corridor(s): s for s in expand_corridors(plan.corridors)}
-    checks = {_same_corridor(s): s for s in expand_corridors(plan.check, name="plan.check")}
-    for stem in expand_corridors(layouts, name="eval.layouts"):
-        if stem in EVAL_LAYOUTS or _same_corridor(stem)[0] == TRAIN_ORDER:
-            continue
-        test = tests.get(_same_corridor(stem))
-        if test is not None:
+
+    def held_out(stem: str) -> bool:
+        return stem not in EVAL_LAYOUTS and _same_corridor(stem)[0] != TRAIN_ORDER
+
+    why = "a corridor that chooses best.pt cannot test it"
+    _refuse_shared(("eval.layouts", layouts), ("plan.corridors", plan.corridors), why, only=held_out)
+    why = "the check corridors measure the chosen checkpoint apart from the corridors that chose it"
+    _refuse_shared(("eval.layouts", layouts), ("plan.check", plan.check), why, only=held_out)
+
+
+def _refuse_shared(first: tuple[str, list], second: tuple[str, list], why: str, *, only=lambda stem: True) -> None:
+    """``ValueError`` where a corridor of ``first`` (``(field, names)``) for which ``only`` holds is also one of
+    ``second``'s, whatever its name (``rearranged`` is ``7-5-8-9-2-1-6-4-3``)."""
+    (a_field, a_names), (b_field, b_names) = first, second
+    others = {_same_corridor(s): s for s in expand_corridors(b_names, name=b_field)}
+    for stem in expand_corridors(a_names, name=a_field):
+        other = others.get(_same_corridor(stem)) if only(stem) else None
+        if other is not None:
             raise ValueError(
-                f"eval.layouts' {_declared(layouts, stem)} and plan.corridors' {_declared(plan.corridors, test)} both "
-                f"name {stem}: a corridor that chooses best.pt cannot test it; drop it from one of them"
+                f"{_owner(a_field)} {_declared(a_names, stem)} and {_owner(b_field)} {_declared(b_names, other)} both "
+                f"name {stem}: {why}; drop it from one of them"
             )
-        check = checks.get(_same_corridor(stem))
-        if check is not None:
-            raise ValueError(
-                f"eval.layouts' {_declared(layouts, stem)} and plan.check's {_declared(plan.check, check)} both name "
-                f"{stem}: the check corridors measure the chosen checkpoint apart from the corridors that chose it; "
-                "drop it from one of them"
-            )
+
+
+def _owner(field_name: str) -> str:
+    """``eval.layouts'``, ``plan.check's``."""
+    return f"{field_name}'" if field_name.endswith("s") else f"{field_name}'s"
 
 
 def plan_flights(plan: PlanConfig, flights: int) -> dict[str, int]:
@@ -251,17 +260,10 @@ def validate_plan(plan: PlanConfig) -> PlanConfig:
     choice("plan.checkpoint", plan.checkpoint, PLAN_CHECKPOINTS)
     if not isinstance(plan.corridors, list | tuple) or not plan.corridors:
         raise ValueError(f"plan.corridors must be a non-empty list of test corridors, got {plan.corridors!r}")
-    corridors = expand_corridors(plan.corridors)
-    for stem in corridors:
-        try:
-            corridor_of(stem)
-        except ValueError as err:
-            raise ValueError(f"plan.corridors: {err}") from None
-    if len(set(corridors)) != len(corridors):
-        raise ValueError(f"plan.corridors names a corridor twice: {list(plan.corridors)}")
+    corridors = _named_corridors(plan.corridors, "plan.corridors")
     _validate_flights(plan, corridors)
     _validate_sets(plan, corridors)
-    _validate_check(plan, corridors)
+    _validate_check(plan)
     seed("plan.seed", plan.seed)
     positive("plan.seeds", plan.seeds, integer=True)
     if not isinstance(plan.bars, list | tuple):
@@ -279,6 +281,19 @@ def validate_plan(plan: PlanConfig) -> PlanConfig:
     if not isinstance(plan.departures, list | tuple) or not all(isinstance(d, str) and d for d in plan.departures):
         raise ValueError(f"plan.departures must be a list of non-empty strings, got {plan.departures!r}")
     return plan
+
+
+def _named_corridors(names, field_name: str) -> list[str]:
+    """``names`` (``plan.corridors`` or ``plan.check``) with ranges written out, each a corridor, none twice."""
+    stems = expand_corridors(names, name=field_name)
+    for stem in stems:
+        try:
+            corridor_of(stem)
+        except ValueError as err:
+            raise ValueError(f"{field_name}: {err}") from None
+    if len(set(stems)) != len(stems):
+        raise ValueError(f"{field_name} names a corridor twice: {list(names)}")
+    return stems
 
 
 def _validate_flights(plan: PlanConfig, corridors: list[str]) -> None:
@@ -315,24 +330,10 @@ def _validate_sets(plan: PlanConfig, corridors: list[str]) -> None:
             raise ValueError(f"plan.sets.{name} names a corridor twice: {list(members)}")
 
 
-def _validate_check(plan: PlanConfig, corridors: list[str]) -> None:
+def _validate_check(plan: PlanConfig) -> None:
     if not isinstance(plan.check, list | tuple):
         raise ValueError(f"plan.check must be a list of corridors or ranges (random-3021..3070), got {plan.check!r}")
     positive("plan.check_flights", plan.check_flights, integer=True)
-    stems = expand_corridors(plan.check, name="plan.check")
-    for stem in stems:
-        try:
-            corridor_of(stem)
-        except ValueError as err:
-            raise ValueError(f"plan.check: {err}") from None
-    if len(set(stems)) != len(stems):
-        raise ValueError(f"plan.check names a corridor twice: {list(plan.check)}")
-    tests = {_same_corridor(s): s for s in corridors}
-    for stem in stems:
-        test = tests.get(_same_corridor(stem))
-        if test is not None:
-            raise ValueError(
-                f"plan.check's {_declared(plan.check, stem)} and plan.corridors' {_declared(plan.corridors, test)} "
-                f"both name {stem}: a check corridor decides screens, a test corridor decides nothing; drop it from "
-                "one of them"
-            )
+    _named_corridors(plan.check, "plan.check")
+    why = "a check corridor decides screens, a test corridor decides nothing"
+    _refuse_shared(("plan.check", plan.check), ("plan.corridors", plan.corridors), why)
